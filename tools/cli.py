@@ -1,0 +1,74 @@
+"""Entry point of the ``opws`` command line.
+
+Subcommands live in :mod:`tools.commands`, one module each, and are imported only when chosen,
+so ``opws --help`` never pays for numpy, python-can or the simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from protocol.errors import OpwsError
+
+#: Subcommand name -> (module under ``tools.commands``, one-line help).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "decode": ("decode", "decode a raw serial capture or a CAN log, one line per frame"),
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="opws",
+        description="opws: positioning subsystem simulator, host library and HIL bench.",
+        epilog="Run 'opws COMMAND --help' for the options of one command.",
+    )
+    parser.add_argument("--version", action="version", version=f"opws {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_module, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("opws")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``opws`` with ``argv`` (default: ``sys.argv[1:]``) and return the exit status."""
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if not args_in or args_in[0] not in COMMANDS:
+        parser = _top_parser()
+        if not args_in:
+            parser.print_help()
+            return 2
+        parser.parse_args(args_in)  # prints the error (or --help/--version) and exits
+        return 2
+    name, rest = args_in[0], args_in[1:]
+    module = importlib.import_module(f"tools.commands.{COMMANDS[name][0]}")
+    parser = argparse.ArgumentParser(prog=f"opws {name}", description=COMMANDS[name][1])
+    module.add_arguments(parser)
+    args = parser.parse_args(rest)
+    try:
+        return int(module.run(args))
+    except OpwsError as err:
+        print(f"opws {name}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"opws {name}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # The reader of our stdout went away (e.g. ``| head``): not an error of ours.
+        sys.stderr.close()
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
