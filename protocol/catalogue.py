@@ -81,16 +81,31 @@ class StatusFlag(enum.IntFlag):
     once a pose carrying them has been queued for transmission.
     """
 
-    GYRO_TIMEOUT = 1 << 2  #: no valid gyro frame for longer than gyro_timeout_ms (a fault)
-    GYRO_FRAME_BAD = 1 << 3  #: since the last pose: a gyro frame failed CRC/sequence/length
-    GYRO_STATUS = 1 << 4  #: the gyro's own status byte reports a sensor fault
-    ENC_X_FAULT = 1 << 5  #: since the last pose: illegal A/B transition on the X encoder
-    ENC_Y_FAULT = 1 << 6  #: since the last pose: illegal A/B transition on the Y encoder
-    CONFIG_DEFAULTS = 1 << 7  #: both flash slots were invalid at boot: running on defaults
-    CONFIG_UNSAVED = 1 << 8  #: the configuration in RAM differs from the saved one
-    POSE_SET = 1 << 9  #: the pose was set or reset by a command since the last pose
-    TX_OVERFLOW = 1 << 10  #: since the last pose: stream frames were dropped (link too slow)
-    GYRO_SEQ_GAP = 1 << 11  #: since the last pose: gyro sequence counter skipped frames
+    GYRO_TIMEOUT = 1 << 2
+    GYRO_FRAME_BAD = 1 << 3
+    GYRO_STATUS = 1 << 4
+    ENC_X_FAULT = 1 << 5
+    ENC_Y_FAULT = 1 << 6
+    CONFIG_DEFAULTS = 1 << 7
+    CONFIG_UNSAVED = 1 << 8
+    POSE_SET = 1 << 9
+    TX_OVERFLOW = 1 << 10
+    GYRO_SEQ_GAP = 1 << 11
+
+
+#: What each status flag means (used by the specification and tools).
+FLAG_DOCS: Mapping[StatusFlag, str] = {
+    StatusFlag.GYRO_TIMEOUT: "no valid gyro frame for longer than gyro_timeout_ms (a fault)",
+    StatusFlag.GYRO_FRAME_BAD: "since the last pose: a gyro frame failed CRC/sequence/length",
+    StatusFlag.GYRO_STATUS: "the gyro's own status byte reports a sensor fault",
+    StatusFlag.ENC_X_FAULT: "since the last pose: illegal A/B transition on the X encoder",
+    StatusFlag.ENC_Y_FAULT: "since the last pose: illegal A/B transition on the Y encoder",
+    StatusFlag.CONFIG_DEFAULTS: "both flash slots were invalid at boot: running on defaults",
+    StatusFlag.CONFIG_UNSAVED: "the configuration in RAM differs from the saved one",
+    StatusFlag.POSE_SET: "the pose was set or reset by a command since the last pose",
+    StatusFlag.TX_OVERFLOW: "since the last pose: stream frames were dropped (link too slow)",
+    StatusFlag.GYRO_SEQ_GAP: "since the last pose: gyro sequence counter skipped frames",
+}
 
 
 STATE_MASK = 0x0003
@@ -115,15 +130,29 @@ def status_text(status: int) -> str:
 class ErrorCode(enum.IntEnum):
     """Why the device refused a request (``nack.error``)."""
 
-    UNKNOWN_TYPE = 1  #: the request type is not one this device implements
-    BAD_LENGTH = 2  #: the payload is shorter than the request needs
-    UNKNOWN_PARAM = 3  #: no configuration parameter has this id
-    OUT_OF_RANGE = 4  #: the value is outside the parameter's (or field's) range
-    BUSY = 5  #: the device is saving to flash; retry after the ACK of the save
-    READ_ONLY = 6  #: the parameter cannot be written
-    FLASH_ERROR = 7  #: programming or verifying the flash failed
-    BAD_STATE = 8  #: not possible in the current state (e.g. bias estimation while moving)
-    BAD_VALUE = 9  #: a value in range but not allowed (e.g. an enum gap)
+    UNKNOWN_TYPE = 1
+    BAD_LENGTH = 2
+    UNKNOWN_PARAM = 3
+    OUT_OF_RANGE = 4
+    BUSY = 5
+    READ_ONLY = 6
+    FLASH_ERROR = 7
+    BAD_STATE = 8
+    BAD_VALUE = 9
+
+
+#: What each error code means (used by the specification and tools).
+ERROR_DOCS: Mapping[ErrorCode, str] = {
+    ErrorCode.UNKNOWN_TYPE: "the request type is not one this device implements",
+    ErrorCode.BAD_LENGTH: "the payload is shorter than the request needs",
+    ErrorCode.UNKNOWN_PARAM: "no configuration parameter has this id",
+    ErrorCode.OUT_OF_RANGE: "the value is outside the parameter's (or field's) range",
+    ErrorCode.BUSY: "the device is saving to flash; retry after the ACK of the save",
+    ErrorCode.READ_ONLY: "the parameter cannot be written",
+    ErrorCode.FLASH_ERROR: "programming or verifying the flash failed",
+    ErrorCode.BAD_STATE: "not possible in the current state (e.g. bias estimation while moving)",
+    ErrorCode.BAD_VALUE: "a value in range but not allowed (e.g. an enum gap)",
+}
 
 
 # --------------------------------------------------------------------------------------------
@@ -155,7 +184,12 @@ MESSAGES: tuple[Message, ...] = (
         0x01,
         "to_host",
         (
-            Field("pose_seq", "u32", wrap=True, doc="pose counter, +1 per ΔT step, wraps"),
+            Field(
+                "pose_seq",
+                "u32",
+                wrap=True,
+                doc="+1 per pose the device streams, wraps; a gap is a lost pose",
+            ),
             Field("t_us", "u32", "us", wrap=True, doc="device time at the end of the step, wraps"),
             Field("status", "u16", doc="status word: state (bits 0-1) and flags"),
             *_pose_fields(),
@@ -349,10 +383,19 @@ MESSAGES: tuple[Message, ...] = (
 class ResetKind(enum.IntEnum):
     """``reset.kind``."""
 
-    POSE = 0  #: pose and velocity to zero, heading to zero; bias kept
-    BIAS = 1  #: re-estimate the gyro bias (the robot must be still)
-    DEFAULTS = 2  #: load the default configuration into RAM (not saved)
-    REBOOT = 3  #: restart the firmware (ACK first, then boot, bias estimation, ready)
+    POSE = 0
+    BIAS = 1
+    DEFAULTS = 2
+    REBOOT = 3
+
+
+#: What each reset kind means (used by the specification and tools).
+RESET_DOCS: Mapping[ResetKind, str] = {
+    ResetKind.POSE: "pose and velocity to zero, heading to zero; bias kept",
+    ResetKind.BIAS: "re-estimate the gyro bias (the robot must be still)",
+    ResetKind.DEFAULTS: "load the default configuration into RAM (not saved)",
+    ResetKind.REBOOT: "restart the firmware (ACK first, then boot, bias estimation, ready)",
+}
 
 
 class StreamContent(enum.IntFlag):
@@ -396,6 +439,7 @@ class Param:
         default: raw default.
         doc: what it does.
         choices: names of the values of an enumerated parameter.
+        at_boot: the new value takes effect at the next boot (save, then reset REBOOT), not now.
     """
 
     id: int
@@ -407,10 +451,11 @@ class Param:
     default: int
     doc: str
     choices: Mapping[int, str] | None = None
+    at_boot: bool = False
 
     def range_text(self) -> str:
         if self.choices:
-            return "|".join(f"{v}={n}" for v, n in self.choices.items())
+            return ", ".join(f"{v}={n}" for v, n in self.choices.items())
         if self.scale is None:
             return f"{self.lo}..{self.hi} {self.unit}".rstrip()
         return f"{self.lo * self.scale:.9g}..{self.hi * self.scale:.9g} {self.unit}".rstrip()
@@ -461,178 +506,62 @@ class Param:
 Q30 = 2.0**-30
 _UM = 1e-6
 
+_G = 1 << 30  # 1.0 in Q2.30
+
+# fmt: off
 PARAMS: tuple[Param, ...] = (
-    Param(1, "step_us", "us", None, 250, 20000, 1000, "dead-reckoning period ΔT"),
-    Param(
-        2,
-        "integration",
-        "",
-        None,
-        0,
-        2,
-        2,
-        "integration of each step",
-        choices={0: "euler", 1: "midpoint", 2: "exact"},
-    ),
-    Param(
-        3,
-        "encoder_mode",
-        "",
-        None,
-        0,
-        1,
-        1,
-        "encoder input: EXTI edge interrupts or timer",
-        choices={0: "exti", 1: "timer"},
-    ),
-    Param(
-        4,
-        "counts_per_rev_x",
-        "count",
-        None,
-        16,
-        1 << 20,
-        4096,
-        "X encoder counts per wheel turn (x4)",
-    ),
-    Param(
-        5,
-        "counts_per_rev_y",
-        "count",
-        None,
-        16,
-        1 << 20,
-        4096,
-        "Y encoder counts per wheel turn (x4)",
-    ),
-    Param(6, "wheel_diameter_x_m", "m", _UM, 5000, 200000, 38000, "X wheel nominal diameter"),
-    Param(7, "wheel_diameter_y_m", "m", _UM, 5000, 200000, 38000, "Y wheel nominal diameter"),
-    Param(
-        8, "dir_x", "", None, -1, 1, 1, "X encoder direction", choices={-1: "reversed", 1: "normal"}
-    ),
-    Param(
-        9, "dir_y", "", None, -1, 1, 1, "Y encoder direction", choices={-1: "reversed", 1: "normal"}
-    ),
-    Param(
-        10, "k_x", "", Q30, 1 << 29, 3 << 29, 1 << 30, "X scale calibration k_x (Q2.30), 0.5..1.5"
-    ),
-    Param(
-        11, "k_y", "", Q30, 1 << 29, 3 << 29, 1 << 30, "Y scale calibration k_y (Q2.30), 0.5..1.5"
-    ),
-    Param(
-        12,
-        "alpha_rad",
-        "rad",
-        1e-6,
-        -100000,
-        100000,
-        0,
-        "non-orthogonality: the Y wheel rolls at 90° + alpha from the X wheel (CCW positive)",
-    ),
-    Param(
-        13,
-        "x_wheel_offset_m",
-        "m",
-        _UM,
-        -1000000,
-        1000000,
-        0,
-        "signed distance from the odometer origin to the X wheel's rolling line, + on the +Y side",
-    ),
-    Param(
-        14,
-        "y_wheel_offset_m",
-        "m",
-        _UM,
-        -1000000,
-        1000000,
-        0,
-        "signed distance from the odometer origin to the Y wheel's rolling line, + on the +X side",
-    ),
-    Param(
-        15,
-        "centre_x_m",
-        "m",
-        _UM,
-        -2000000,
-        2000000,
-        0,
-        "robot centre from the odometer origin, body X",
-    ),
-    Param(
-        16,
-        "centre_y_m",
-        "m",
-        _UM,
-        -2000000,
-        2000000,
-        0,
-        "robot centre from the odometer origin, body Y",
-    ),
-    Param(
-        17,
-        "pose_point",
-        "",
-        None,
-        0,
-        1,
-        1,
-        "point whose pose is reported",
-        choices={0: "odometer", 1: "centre"},
-    ),
-    Param(
-        18,
-        "gyro_scale",
-        "",
-        Q30,
-        966367642,
-        1181116006,
-        1 << 30,
-        "gyro scale factor correction (Q2.30), 0.9..1.1",
-    ),
-    Param(
-        19,
-        "gyro_bias_radps",
-        "rad/s",
-        1e-9,
-        -10000000,
-        10000000,
-        0,
-        "gyro bias subtracted when bias_time_ms is 0",
-    ),
-    Param(
-        20,
-        "bias_time_ms",
-        "ms",
-        None,
-        0,
-        60000,
-        2000,
-        "start-up gyro bias estimation time, 0 = use gyro_bias_radps",
-    ),
-    Param(
-        21,
-        "gyro_timeout_ms",
-        "ms",
-        None,
-        2,
-        1000,
-        10,
-        "silence after which the gyro is declared lost",
-    ),
-    Param(22, "stream_divider", "", None, 0, 1000, 1, "send every Nth step, 0 = stream off"),
-    Param(23, "stream_content", "", None, 1, 7, 1, "StreamContent bits: 1 pose, 2 velocity, 4 raw"),
-    Param(
-        24,
-        "can_base_id",
-        "",
-        None,
-        0,
-        0x7F0,
-        0x100,
-        "first of the 16 CAN identifiers the device uses",
-    ),
+    #     id  name                  unit     scale  lo          hi          default
+    Param(1,  "step_us",            "us",    None,  250,        20000,      1000,
+          "dead-reckoning period ΔT", at_boot=True),
+    Param(2,  "integration",        "",      None,  0,          2,          2,
+          "integration of each step", choices={0: "euler", 1: "midpoint", 2: "exact"}),
+    Param(3,  "encoder_mode",       "",      None,  0,          1,          1,
+          "encoder input: EXTI edge interrupts or timer", choices={0: "exti", 1: "timer"},
+          at_boot=True),
+    Param(4,  "counts_per_rev_x",   "count", None,  16,         1 << 20,    4096,
+          "X encoder counts per wheel turn (x4 decoding)"),
+    Param(5,  "counts_per_rev_y",   "count", None,  16,         1 << 20,    4096,
+          "Y encoder counts per wheel turn (x4 decoding)"),
+    Param(6,  "wheel_diameter_x_m", "m",     _UM,   5000,       200000,     38000,
+          "X wheel nominal diameter"),
+    Param(7,  "wheel_diameter_y_m", "m",     _UM,   5000,       200000,     38000,
+          "Y wheel nominal diameter"),
+    Param(8,  "dir_x",              "",      None,  -1,         1,          1,
+          "X encoder direction", choices={-1: "reversed", 1: "normal"}),
+    Param(9,  "dir_y",              "",      None,  -1,         1,          1,
+          "Y encoder direction", choices={-1: "reversed", 1: "normal"}),
+    Param(10, "k_x",                "",      Q30,   _G // 2,    3 * _G // 2, _G,
+          "X scale calibration (true distance / odometer distance), Q2.30"),
+    Param(11, "k_y",                "",      Q30,   _G // 2,    3 * _G // 2, _G,
+          "Y scale calibration (true distance / odometer distance), Q2.30"),
+    Param(12, "alpha_rad",          "rad",   1e-6,  -100000,    100000,     0,
+          "non-orthogonality: the Y wheel rolls at 90° + alpha from the X wheel (CCW +)"),
+    Param(13, "x_wheel_offset_m",   "m",     _UM,   -1000000,   1000000,    0,
+          "signed distance from the odometer origin to the X wheel's rolling line, + on +Y"),
+    Param(14, "y_wheel_offset_m",   "m",     _UM,   -1000000,   1000000,    0,
+          "signed distance from the odometer origin to the Y wheel's rolling line, + on +X"),
+    Param(15, "centre_x_m",         "m",     _UM,   -2000000,   2000000,    0,
+          "robot centre from the odometer origin, body X"),
+    Param(16, "centre_y_m",         "m",     _UM,   -2000000,   2000000,    0,
+          "robot centre from the odometer origin, body Y"),
+    Param(17, "pose_point",         "",      None,  0,          1,          1,
+          "point whose pose is reported", choices={0: "odometer", 1: "centre"}),
+    Param(18, "gyro_scale",         "",      Q30,   966367642,  1181116006, _G,
+          "gyro scale factor correction, Q2.30, 0.9..1.1"),
+    Param(19, "gyro_bias_radps",    "rad/s", 1e-9,  -10000000,  10000000,   0,
+          "gyro bias subtracted when bias_time_ms is 0"),
+    Param(20, "bias_time_ms",       "ms",    None,  0,          60000,      2000,
+          "start-up gyro bias estimation (robot still), 0 = use gyro_bias_radps"),
+    Param(21, "gyro_timeout_ms",    "ms",    None,  2,          1000,       10,
+          "silence after which the gyro is declared lost (FAULT)"),
+    Param(22, "stream_divider",     "",      None,  0,          1000,       1,
+          "stream every Nth step, 0 = stream off"),
+    Param(23, "stream_content",     "",      None,  1,          7,          1,
+          "StreamContent bits: 1 pose, 2 velocity, 4 raw"),
+    Param(24, "can_base_id",        "",      None,  0,          0x7F0,      0x100,
+          "first of the 16 CAN identifiers the device uses", at_boot=True),
 )
+# fmt: on
 
 PARAMS_BY_ID: Mapping[int, Param] = {p.id: p for p in PARAMS}
 PARAMS_BY_NAME: Mapping[str, Param] = {p.name: p for p in PARAMS}

@@ -158,6 +158,7 @@ class DecoderStats:
         bad_version: CRC-valid frames of another major protocol version (skipped whole).
         unknown_type: CRC-valid frames of a type this decoder does not know (skipped whole).
         bad_length: CRC-valid frames shorter than their type needs (skipped whole).
+        truncated: candidates still incomplete when the input ended (see ``flush``).
     """
 
     bytes_in: int = 0
@@ -168,6 +169,7 @@ class DecoderStats:
     bad_version: int = 0
     unknown_type: int = 0
     bad_length: int = 0
+    truncated: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -176,7 +178,12 @@ class DecoderStats:
     def faults(self) -> int:
         """Total of the fault counters (frames and bytes_in excluded)."""
         return (
-            self.crc_errors + self.oversize + self.bad_version + self.unknown_type + self.bad_length
+            self.crc_errors
+            + self.oversize
+            + self.bad_version
+            + self.unknown_type
+            + self.bad_length
+            + self.truncated
         )
 
 
@@ -220,6 +227,23 @@ class StreamDecoder:
     def reset(self) -> None:
         """Drop held-back bytes (e.g. after a reconnect); counters are kept."""
         self._buf.clear()
+
+    def flush(self) -> list[Frame]:
+        """End of input: decode what the held-back bytes still hold.
+
+        No more bytes will come, so the candidate the decoder waits on is truncated: it is
+        counted, its first byte skipped, and the hunt goes on through the rest. Call it at the
+        end of a file; a live link never needs it (the next bytes settle every candidate).
+        """
+        out: list[Frame] = []
+        buf = self._buf
+        while buf:
+            if buf[:2] == SYNC:
+                self.stats.truncated += 1
+            del buf[:1]
+            self.stats.bytes_skipped += 1
+            out += self.feed(b"")
+        return out
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         """Take more bytes; return the frames they complete, in order."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -16,6 +17,7 @@ from protocol.errors import OpwsError
 #: Subcommand name -> (module under ``tools.commands``, one-line help).
 COMMANDS: dict[str, tuple[str, str]] = {
     "decode": ("decode", "decode a raw serial capture or a CAN log, one line per frame"),
+    "protocol-files": ("protocol_files", "regenerate the DBC, test vectors and PROTOCOL.md tables"),
 }
 
 
@@ -65,8 +67,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"opws {name}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
-        # The reader of our stdout went away (e.g. ``| head``): not an error of ours.
-        sys.stderr.close()
+        # The reader of our stdout went away (e.g. ``| head``): not an error of ours. Point
+        # stdout at /dev/null so the interpreter's final flush does not fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
         return 0
 
 

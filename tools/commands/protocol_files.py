@@ -1,0 +1,57 @@
+"""``opws protocol-files``: regenerate (or check) the files derived from the catalogue.
+
+Writes ``protocol/opws.dbc``, ``protocol/test_vectors.json``, ``protocol/sample_capture.bin`` and
+the generated sections of ``protocol/PROTOCOL.md``. With ``--check`` it writes nothing and exits
+1 if any file is out of date.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--dir",
+        type=Path,
+        default=None,
+        help="folder to write into (default: the installed protocol package)",
+    )
+    parser.add_argument("--check", action="store_true", help="only report files that differ")
+
+
+def expected_files(folder: Path) -> dict[Path, bytes]:
+    """Path -> the bytes it must hold."""
+    from protocol.dbc import dbc_text
+    from protocol.spec import render
+    from protocol.vectors import build_vectors, sample_capture
+
+    spec_path = folder / "PROTOCOL.md"
+    spec = spec_path.read_text(encoding="utf-8") if spec_path.exists() else ""
+    return {
+        folder / "opws.dbc": dbc_text().encode(),
+        folder / "test_vectors.json": (json.dumps(build_vectors(), indent=1) + "\n").encode(),
+        folder / "sample_capture.bin": sample_capture(),
+        spec_path: render(spec).encode("utf-8"),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    import protocol
+
+    folder = args.dir or Path(protocol.__file__).parent
+    stale = []
+    for path, content in expected_files(folder).items():
+        current = path.read_bytes() if path.exists() else None
+        if current == content:
+            continue
+        stale.append(path)
+        if not args.check:
+            path.write_bytes(content)
+    verb = "out of date" if args.check else "written"
+    for path in stale:
+        print(f"{verb}: {path}", file=sys.stderr if args.check else sys.stdout)
+    return 1 if args.check and stale else 0
