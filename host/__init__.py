@@ -1,1 +1,90 @@
-"""Host library: talk to an opws positioning board (real or simulated) from the robot computer."""
+"""Host library: talk to an opws positioning board (real or simulated) from the robot computer.
+
+Example:
+    >>> import host
+    >>> with host.Device("/dev/ttyUSB0") as dev:          # or socket://, can://, file://
+    ...     print(dev.info.firmware_version)
+    ...     for pose in dev.poses(timeout=1.0):
+    ...         print(pose.seq, pose.x_m, pose.y_m, pose.heading_rad, pose.status_text)
+
+The pieces:
+
+- :class:`Device`: handshake, the pose stream (iterator, :meth:`Device.latest`, callbacks,
+  ``async for``), commands with timeout and retry, statistics, clock mapping, reconnection;
+- :func:`open_transport` and :class:`Transport`: the links (serial, CAN, replay) by URL;
+- :class:`Pose`, :class:`Velocity`, :class:`RawCounts`, :class:`DeviceInfo`,
+  :class:`LinkEvent`: immutable values in SI units;
+- :func:`open_recorder`: CSV, TUM, raw capture and python-can log recording;
+- :mod:`host.errors`: the error tree (all :class:`protocol.OpwsError`).
+"""
+
+from host._clock import ClockEstimate, ClockMapper
+from host._device import Device, open_device
+from host._pose import DeviceInfo, LinkEvent, Pose, RawCounts, Velocity
+from host._record import (
+    FORMATS,
+    CanLogRecorder,
+    CsvRecorder,
+    RawRecorder,
+    Recorder,
+    TumRecorder,
+    format_for_path,
+    open_recorder,
+)
+from host._stats import DeviceStats
+from host._subscription import PoseSubscription
+from host._transport import BACKENDS, Received, Transport, open_transport
+from host._url import VALID_FORMS, DeviceUrl, parse_url
+from host.errors import (
+    CommandsUnavailableError,
+    DeviceError,
+    DeviceTimeoutError,
+    EndOfStream,
+    IncompatibleDeviceError,
+    LinkLostError,
+    NackError,
+    PortOpenError,
+    TransportError,
+    UnknownSchemeError,
+    UrlError,
+)
+
+__all__ = [
+    "BACKENDS",
+    "FORMATS",
+    "VALID_FORMS",
+    "CanLogRecorder",
+    "ClockEstimate",
+    "ClockMapper",
+    "CommandsUnavailableError",
+    "CsvRecorder",
+    "Device",
+    "DeviceError",
+    "DeviceInfo",
+    "DeviceStats",
+    "DeviceTimeoutError",
+    "DeviceUrl",
+    "EndOfStream",
+    "IncompatibleDeviceError",
+    "LinkEvent",
+    "LinkLostError",
+    "NackError",
+    "PortOpenError",
+    "Pose",
+    "PoseSubscription",
+    "RawCounts",
+    "RawRecorder",
+    "Received",
+    "Recorder",
+    "Transport",
+    "TransportError",
+    "TumRecorder",
+    "UnknownSchemeError",
+    "UrlError",
+    "Velocity",
+    "format_for_path",
+    "open_device",
+    "open_recorder",
+    "open_transport",
+    "parse_url",
+]

@@ -1,0 +1,83 @@
+"""Serial transport: any port pyserial opens (device paths, ``socket://``, ``loop://``, ``spy://``)."""
+
+from __future__ import annotations
+
+import contextlib
+import select
+
+import serial
+
+from host._link import Item, SerialLinkDecoder
+from host._transport import Transport
+from host._url import DeviceUrl
+from host.errors import LinkLostError, PortOpenError, UrlError
+
+DEFAULT_BAUDRATE = 921_600
+
+
+class SerialTransport(Transport):
+    """A byte-stream link decoded with :class:`protocol.StreamDecoder`.
+
+    On a POSIX device (a tty or pty) the wait is a ``select`` with the exact remaining time;
+    pyserial URL handlers (socket, loop, spy) are read with their timeout set to it.
+    """
+
+    link = "serial"
+
+    def __init__(self, url: DeviceUrl) -> None:
+        super().__init__(url)
+        baudrate = url.option_int("baudrate", DEFAULT_BAUDRATE)
+        if baudrate <= 0:
+            raise UrlError(f"{url.text}: option baudrate: expected a positive integer")
+        is_path = "://" not in url.target
+        try:
+            self._port = serial.serial_for_url(
+                url.target, baudrate=baudrate, timeout=0, write_timeout=2.0, exclusive=is_path
+            )
+        except ValueError as err:
+            raise UrlError(f"{url.text}: {err}") from err
+        except (serial.SerialException, OSError) as err:
+            raise PortOpenError(f"cannot open {url.text}: {err}") from err
+        self._fd: int | None = None
+        if isinstance(self._port, serial.Serial) and hasattr(self._port, "fd"):
+            self._fd = self._port.fd  # a POSIX tty: wait with select ourselves
+        self._timeout: float | None = 0
+        self._decoder = SerialLinkDecoder()
+
+    def _recv_internal(self, timeout: float) -> list[Item]:
+        port = self._port
+        try:
+            if self._fd is not None:
+                ready, _, _ = select.select([self._fd], [], [], timeout)
+                if not ready:
+                    return []
+                data = port.read(max(1, port.in_waiting))
+            else:
+                if self._timeout != timeout:
+                    port.timeout = timeout
+                    self._timeout = timeout
+                data = port.read(max(1, port.in_waiting))
+                if data and port.in_waiting:
+                    data += port.read(port.in_waiting)
+        except (serial.SerialException, OSError, TypeError, AttributeError) as err:
+            # TypeError/AttributeError: pyserial touching a port closed under it.
+            if self.closed:
+                return []
+            raise LinkLostError(f"{self.url.text}: link lost: {err}") from err
+        if not data:
+            return []
+        self._tap(data)
+        return self._decoder.feed(data)
+
+    def _send_internal(self, frame: bytes) -> None:
+        try:
+            self._port.write(frame)
+        except (serial.SerialException, OSError) as err:
+            raise LinkLostError(f"{self.url.text}: write failed: {err}") from err
+
+    def _close_internal(self) -> None:
+        with contextlib.suppress(serial.SerialException, OSError):
+            self._port.close()  # errors: the port is gone already
+
+    def stats(self) -> dict[str, int]:
+        return self._decoder.stats()
