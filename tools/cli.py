@@ -17,6 +17,8 @@ from protocol.errors import OpwsError
 #: Subcommand name -> (module under ``tools.commands``, one-line help).
 COMMANDS: dict[str, tuple[str, str]] = {
     "decode": ("decode", "decode a raw serial capture or a CAN log, one line per frame"),
+    "world": ("world", "run a scenario in the simulated world and write edges, gyro bytes, truth"),
+    "scenarios": ("scenarios", "list the built-in world scenarios (--profiles: the profiles)"),
     "protocol-files": ("protocol_files", "regenerate the DBC, test vectors and PROTOCOL.md tables"),
 }
 

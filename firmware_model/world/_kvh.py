@@ -1,0 +1,104 @@
+"""KVH DSP-1760-style "Format A" frames, encoded vectorised (one row per frame).
+
+Layout (36 bytes, big-endian; DESIGN.md and shared/reference/kvh-format-a-frame.json):
+
+====== ====== ===========================================================
+offset size   content
+====== ====== ===========================================================
+0      4      header FE 81 FF 55
+4      12     gyro x, y, z: float32 delta angles (rad) since the previous frame
+16     12     accel x, y, z: float32 (g)
+28     1      status: bit 0-2 gyro x/y/z valid, bit 4-6 accel x/y/z valid, bits 3, 7 = 0
+29     1      sequence 0..127
+30     2      temperature, int16 (degC)
+32     4      CRC-32/MPEG-2 over bytes 0..31 (poly 0x04C11DB7, init 0xFFFFFFFF, no
+              reflection, no final XOR; crcmod ``crc-32-mpeg``)
+====== ====== ===========================================================
+"""
+
+from __future__ import annotations
+
+import crcmod.predefined
+import numpy as np
+import numpy.typing as npt
+
+FRAME_BYTES = 36
+HEADER = bytes.fromhex("FE81FF55")
+#: Status with every gyro and accelerometer axis valid.
+STATUS_OK = 0x77
+#: Status reporting the z gyro as invalid (a sensor fault).
+STATUS_GYRO_Z_FAULT = 0x73
+
+# The CRC table comes from crcmod's definition of CRC-32/MPEG-2, so the polynomial is crcmod's.
+_TABLE = np.array(crcmod.predefined.Crc("crc-32-mpeg").table, dtype=np.uint32)
+
+U8 = npt.NDArray[np.uint8]
+
+
+def crc32_mpeg2_rows(rows: U8) -> npt.NDArray[np.uint32]:
+    """CRC-32/MPEG-2 of each row of a (n, m) uint8 array, vectorised over rows."""
+    crc = np.full(rows.shape[0], 0xFFFFFFFF, dtype=np.uint32)
+    for col in range(rows.shape[1]):  # loop over byte positions, never over frames
+        index = ((crc >> np.uint32(24)) ^ rows[:, col].astype(np.uint32)) & np.uint32(0xFF)
+        crc = ((crc << np.uint32(8)) & np.uint32(0xFFFFFFFF)) ^ _TABLE[index]
+    return crc
+
+
+def encode_frames(
+    gyro_rad: npt.NDArray[np.float64],
+    accel_g: npt.NDArray[np.float64],
+    status: U8,
+    sequence: U8,
+    temp_c: npt.NDArray[np.int16],
+    crc_xor: npt.NDArray[np.uint32] | None = None,
+) -> U8:
+    """Build n frames.
+
+    Args:
+        gyro_rad: (n, 3) delta angles x, y, z (rad), rounded to float32.
+        accel_g: (n, 3) accelerations x, y, z (g), rounded to float32.
+        status: (n,) status bytes (bits 3 and 7 must be 0).
+        sequence: (n,) 0..127.
+        temp_c: (n,) temperatures (degC).
+        crc_xor: optional (n,) values XORed into the CRC (non-zero = a corrupted CRC).
+
+    Returns:
+        (n, 36) uint8 frames.
+    """
+    n = gyro_rad.shape[0]
+    if np.any(status & 0x88) or np.any(sequence > 127):
+        raise ValueError("status bits 3/7 must be 0 and sequence 0..127")
+    out = np.empty((n, FRAME_BYTES), dtype=np.uint8)
+    out[:, 0:4] = np.frombuffer(HEADER, dtype=np.uint8)
+    out[:, 4:16] = gyro_rad.astype(">f4").view(np.uint8).reshape(n, 12)
+    out[:, 16:28] = accel_g.astype(">f4").view(np.uint8).reshape(n, 12)
+    out[:, 28] = status
+    out[:, 29] = sequence
+    out[:, 30:32] = temp_c.astype(">i2").view(np.uint8).reshape(n, 2)
+    crc = crc32_mpeg2_rows(out[:, :32])
+    if crc_xor is not None:
+        crc = crc ^ crc_xor.astype(np.uint32)
+    out[:, 32:36] = crc.astype(">u4").view(np.uint8).reshape(n, 4)
+    return out
+
+
+def decode_frame(frame: bytes) -> dict[str, object]:
+    """Decode one frame (for tests and tools); raises ``ValueError`` on a malformed frame."""
+    import struct
+
+    if len(frame) != FRAME_BYTES or frame[:4] != HEADER:
+        raise ValueError("not a 36-byte Format A frame")
+    gx, gy, gz, ax, ay, az = struct.unpack(">6f", frame[4:28])
+    status, seq = frame[28], frame[29]
+    (temp,) = struct.unpack(">h", frame[30:32])
+    (crc,) = struct.unpack(">I", frame[32:36])
+    calc = int(crc32_mpeg2_rows(np.frombuffer(frame[:32], dtype=np.uint8)[None, :])[0])
+    return {
+        "gyro_rad": (gx, gy, gz),
+        "accel_g": (ax, ay, az),
+        "status": status,
+        "sequence": seq,
+        "temp_c": temp,
+        "crc": crc,
+        "crc_ok": crc == calc,
+    }

@@ -1,0 +1,535 @@
+"""The world: robot base, passive wheels, encoders and gyro, stepped window by window.
+
+Physics runs on a fixed grid of 100 us steps (``STEP_S``). Over each step the body moves with a
+constant twist (an SE(2) arc), so the pose, every wheel's travel and the heading at any cycle
+inside the step are exact functions of that twist. ``advance(until)`` computes whole steps up
+to the first boundary at or after ``until`` and hands out what has ``cycle < until``; events
+are never earlier than the start of the step that makes them, so nothing computed later can
+land in a window already handed out, and any split into windows gives the same run bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from firmware_model.world._chunk import TruthPoint, WorldChunk
+from firmware_model.world._encoder import Edges, Encoder, initial_position_range
+from firmware_model.world._errors import WorldConfigError, WorldError
+from firmware_model.world._gyro import FrameRecords, Gyro
+from firmware_model.world._hardware import (
+    Hardware,
+    TrueGeometry,
+    nominal_config,
+    true_calibration,
+    true_geometry,
+)
+from firmware_model.world._profile import Profile, load_profile
+from firmware_model.world._scenario import Scenario, load_scenario
+from firmware_model.world._se2 import chord_to_twist, twist_to_chord
+from firmware_model.world._time import seconds_to_cycles
+from firmware_model.world._wheels import Wheel
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+
+#: Physics step (s): truth samples, wheel positions and command changes happen on this grid.
+STEP_S = 0.0001
+#: Steps computed per batch at most (bounds memory in long windows).
+MAX_BATCH_STEPS = 10_000
+
+_TRUTH_KEYS = (
+    "cycle",
+    "x_c",
+    "y_c",
+    "x_r",
+    "y_r",
+    "heading",
+    "travel_x",
+    "travel_y",
+    "counts_x",
+    "counts_y",
+)
+
+
+class World:
+    """The plant the firmware senses, advanced window by window.
+
+    Args:
+        scenario: a :class:`Scenario` or a built-in name / file path.
+        profile: a :class:`Profile` or a built-in name / file path.
+        seed: seed of every random stream of the run.
+        clock_hz: MCU clock (Hz); 100 us and the gyro period must be whole numbers of cycles.
+        hardware: overrides of :class:`Hardware` fields (after the scenario's own).
+        speed_mps: cruise speed for every line and arc when ``scenario`` is a name.
+
+    Raises:
+        WorldConfigError: a bad scenario, profile, hardware field or clock.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str = "idle",
+        profile: Profile | str = "ideal",
+        seed: int = 0,
+        clock_hz: int = 168_000_000,
+        hardware: Mapping[str, Any] | None = None,
+        speed_mps: float | None = None,
+    ) -> None:
+        self.scenario = (
+            load_scenario(scenario, speed_mps) if isinstance(scenario, str) else scenario
+        )
+        self.profile = load_profile(profile) if isinstance(profile, str) else profile
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+        self.seed = seed
+        self.clock_hz = clock_hz
+        try:
+            self.step_cycles = seconds_to_cycles(STEP_S, clock_hz)
+        except ValueError as err:
+            raise WorldConfigError(
+                f"clock_hz: expected a multiple of 10000 Hz, got {clock_hz}"
+            ) from err
+        hw = Hardware().with_overrides(self.scenario.hardware, "scenario hardware")
+        self.hardware = hw.with_overrides(hardware, "hardware")
+        self.geometry: TrueGeometry = true_geometry(self.hardware, self.profile)
+        self.dt_s = self.step_cycles / clock_hz
+
+        streams = np.random.SeedSequence(seed).spawn(11)
+        gens = [np.random.Generator(np.random.PCG64(s)) for s in streams]
+        const = gens[0]
+        p, geo = self.profile, self.geometry
+        z = const.standard_normal(5)
+        u = const.random(4)
+        sx, sy, sh = self.scenario.start
+        self.start_pose = (
+            float(sx + p.initial_x_std_m * z[0]),
+            float(sy + p.initial_y_std_m * z[1]),
+            float(sh + math.radians(p.initial_heading_std_deg) * z[2]),
+        )
+        self.run_diameter_m = (
+            float(geo.diameter_x_m * (1.0 + p.wheel_x.run_scale_std * z[3])),
+            float(geo.diameter_y_m * (1.0 + p.wheel_y.run_scale_std * z[4])),
+        )
+        self._wheels: list[Wheel] = []
+        self._encoders: list[Encoder] = []
+        for i, (werr, enc, cpr, rollers) in enumerate(
+            (
+                (p.wheel_x, p.encoder_x, self.hardware.counts_per_rev_x, self.hardware.rollers_x),
+                (p.wheel_y, p.encoder_y, self.hardware.counts_per_rev_y, self.hardware.rollers_y),
+            )
+        ):
+            lo, hi = initial_position_range(enc)
+            q0 = lo + (hi - lo) * (0.05 + 0.9 * float(u[i]))
+            self._wheels.append(
+                Wheel(
+                    werr,
+                    self.run_diameter_m[i],
+                    rollers,
+                    cpr,
+                    enc.direction,
+                    q0,
+                    2.0 * math.pi * float(u[2 + i]),
+                    self.dt_s,
+                    gens[1 + i],
+                    gens[3 + i],
+                    gens[5 + i],
+                )
+            )
+            self._encoders.append(Encoder(enc, q0, clock_hz, gens[7 + i]))
+        self._gyro = Gyro(
+            p.gyro,
+            self.hardware.gyro_rate_hz,
+            self.hardware.gyro_baud,
+            clock_hz,
+            gens[9],
+            gens[10],
+        )
+        self._gyro.theta_last = self.start_pose[2]
+        # Wheel geometry relative to O_C (body frame): rolling direction and contact point.
+        cx, cy = geo.centre_m
+        self._wheel_geo = [
+            (geo.u_x, (geo.contact_x_m[0] - cx, geo.contact_x_m[1] - cy)),
+            (geo.u_y, (geo.contact_y_m[0] - cx, geo.contact_y_m[1] - cy)),
+        ]
+
+        # Motion state at the last computed boundary.
+        self._k = 0  # physics steps computed
+        self._cursor = 0  # first cycle not handed out
+        self._pose = self.start_pose
+        self._v_last = (0.0, 0.0, 0.0)  # body velocity over the last step (m/s, m/s, rad/s)
+        self._mode = "scenario"
+        self._scen_steps = 0  # scenario time in steps (frozen while commanded)
+        self._cmd: tuple[int, tuple[float, float, float], tuple[float, float, float]] | None = None
+        self._last_step: (
+            tuple[tuple[float, ...], tuple[float, float, float], tuple[float, float]] | None
+        ) = None
+        self._travel = (0.0, 0.0)
+
+        self._pend_edges: dict[str, np.ndarray] = {
+            "cycle": np.zeros(0, np.int64),
+            "line": np.zeros(0, np.uint8),
+            "level": np.zeros(0, np.uint8),
+            "glitch": np.zeros(0, bool),
+        }
+        self._pend_frames = FrameRecords.empty()
+        self._pend_bytes = (np.zeros(0, np.int64), np.zeros(0, np.uint8))
+        self._pend_truth: dict[str, np.ndarray] = self._initial_truth()
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def cycle(self) -> int:
+        """First cycle not handed out yet (the end of the last window)."""
+        return self._cursor
+
+    @property
+    def end_cycle(self) -> int:
+        """Natural end of the run: settle + motion + tail of the scenario, rounded up."""
+        return seconds_to_cycles(self.scenario.duration_s, self.clock_hz, "ceil")
+
+    @property
+    def step_boundary(self) -> int:
+        """Cycle from which a command or release given now takes effect."""
+        return self._k * self.step_cycles
+
+    def nominal_config(self) -> dict[str, float | int]:
+        """Firmware configuration of the nominal robot (``protocol.catalogue`` PARAMS names)."""
+        return nominal_config(self.hardware)
+
+    def true_calibration(self) -> dict[str, float | int]:
+        """Configuration that makes the firmware exact for this profile (mean truth)."""
+        return true_calibration(self.hardware, self.profile)
+
+    def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
+        """Drive the base with body velocities of O_C from the next step boundary on.
+
+        The base follows with its first-order lag and acceleration limits; the scenario's
+        clock stops until :meth:`release`.
+
+        Raises:
+            ValueError: a non-finite value or one beyond the hardware limits.
+        """
+        hw = self.hardware
+        values = (vx_mps, vy_mps, omega_radps)
+        if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
+            raise ValueError(f"command: expected finite velocities, got {values!r}")
+        if math.hypot(vx_mps, vy_mps) > hw.max_speed_mps or abs(omega_radps) > hw.max_omega_radps:
+            raise ValueError(
+                f"command: expected |v| <= {hw.max_speed_mps:g} m/s and |omega| <= "
+                f"{hw.max_omega_radps:g} rad/s, got ({vx_mps:g}, {vy_mps:g}, {omega_radps:g})"
+            )
+        v0 = self._velocity_now()
+        self._cmd = (self._k, v0, (float(vx_mps), float(vy_mps), float(omega_radps)))
+        self._mode = "command"
+
+    def release(self) -> None:
+        """Hand the base back to the scenario, which resumes where it was suspended.
+
+        Raises:
+            WorldError: the base's velocity differs from the scenario's by more than one
+                step of acceleration (stop the base first, or release at a pause).
+        """
+        if self._mode != "command":
+            return
+        now = self._velocity_now()
+        want = self._scenario_velocity(self._scen_steps)
+        hw = self.hardware
+        lin = math.hypot(now[0] - want[0], now[1] - want[1])
+        ang = abs(now[2] - want[2])
+        if (
+            lin > hw.max_accel_mps2 * self.dt_s + 1e-9
+            or ang > hw.max_alpha_radps2 * self.dt_s + 1e-9
+        ):
+            raise WorldError(
+                f"release: the base moves at ({now[0]:.4g}, {now[1]:.4g} m/s, {now[2]:.4g} rad/s)"
+                f" but the scenario continues at ({want[0]:.4g}, {want[1]:.4g}, {want[2]:.4g}):"
+                " bring the base to the scenario's velocity first"
+            )
+        self._mode = "scenario"
+        self._cmd = None
+
+    def inject_gyro_fault(self, kind: str, count: int = 1) -> None:
+        """Fault the gyro from now on: frames whose first byte starts at or after :attr:`cycle`.
+
+        Args:
+            kind: ``crc`` (corrupt the CRC of the next ``count`` frames), ``drop`` (do not
+                send them, the sequence still counts), ``stuck`` (repeat the last sequence
+                number), ``status`` (report a z-gyro fault in the status byte), ``stop``
+                (go silent until ``resume``), ``resume``.
+            count: frames affected (crc, drop, stuck, status).
+        """
+        self._gyro.inject(self._cursor, kind, count)
+
+    def advance(self, until_cycle: int) -> WorldChunk:
+        """Produce everything with ``cycle < until_cycle`` not produced before.
+
+        Raises:
+            ValueError: ``until_cycle`` is before the current cycle.
+        """
+        if not isinstance(until_cycle, int) or until_cycle < self._cursor:
+            raise ValueError(
+                f"advance: expected an integer cycle >= {self._cursor}, got {until_cycle!r}"
+            )
+        target = -(-until_cycle // self.step_cycles)
+        while self._k < target:
+            self._compute(min(target - self._k, MAX_BATCH_STEPS))
+        chunk = self._emit(until_cycle)
+        self._cursor = until_cycle
+        return chunk
+
+    def run(self, duration_s: float | None = None, window_s: float = 1.0) -> WorldChunk:
+        """Advance to the end of the run (default: :attr:`end_cycle`) and join the windows."""
+        end = (
+            self.end_cycle
+            if duration_s is None
+            else seconds_to_cycles(duration_s, self.clock_hz, "ceil")
+        )
+        window = seconds_to_cycles(window_s, self.clock_hz, "ceil")
+        chunks: list[WorldChunk] = []
+        while self._cursor < end or not chunks:
+            chunks.append(self.advance(min(end, self._cursor + window)))
+        return WorldChunk.concatenate(chunks)
+
+    # ------------------------------------------------------------------ motion
+    def _scenario_poses(self, s0: int, n: int) -> tuple[F64, F64, F64]:
+        t = (s0 + np.arange(n + 1, dtype=np.int64)) * self.step_cycles / self.clock_hz
+        return self.scenario.poses(t)
+
+    def _scenario_twist(self, s0: int, n: int) -> tuple[F64, F64, F64]:
+        x, y, h = self._scenario_poses(s0, n)
+        dx, dy, dh = np.diff(x), np.diff(y), np.diff(h)
+        c, s = np.cos(h[:-1]), np.sin(h[:-1])
+        bx, by = c * dx + s * dy, -s * dx + c * dy
+        u, w = chord_to_twist(bx, by, dh)
+        return u, w, dh
+
+    def _scenario_velocity(self, s0: int) -> tuple[float, float, float]:
+        u, w, phi = self._scenario_twist(s0, 1)
+        return (float(u[0]) / self.dt_s, float(w[0]) / self.dt_s, float(phi[0]) / self.dt_s)
+
+    def _command_velocity(self, k: I64) -> tuple[F64, F64, F64]:
+        """Body velocity of O_C at step boundaries ``k`` under the current command."""
+        assert self._cmd is not None
+        k0, v0, c = self._cmd
+        hw = self.hardware
+        t = ((k - k0) * self.dt_s).astype(np.float64)
+        ex, ey, ew = c[0] - v0[0], c[1] - v0[1], c[2] - v0[2]
+        lin = self._approach(math.hypot(ex, ey), hw.max_accel_mps2, hw.motor_lag_s, t)
+        ang = self._approach(abs(ew), hw.max_alpha_radps2, hw.motor_lag_s, t)
+        norm = math.hypot(ex, ey)
+        ux, uy = (ex / norm, ey / norm) if norm > 0 else (0.0, 0.0)
+        sw = 1.0 if ew >= 0 else -1.0
+        return c[0] - ux * lin, c[1] - uy * lin, c[2] - sw * ang
+
+    @staticmethod
+    def _approach(e0: float, limit: float, tau: float, t: F64) -> F64:
+        """Remaining error of a first-order lag whose rate is capped at ``limit``."""
+        if e0 == 0.0:
+            return np.zeros(t.shape)
+        if tau <= 0.0:
+            return np.maximum(0.0, e0 - limit * t)
+        t1 = max(0.0, (e0 - limit * tau) / limit)
+        e1 = min(e0, limit * tau)
+        return np.where(t < t1, e0 - limit * t, e1 * np.exp(-(t - t1) / tau))
+
+    def _velocity_now(self) -> tuple[float, float, float]:
+        if self._mode == "command":
+            vx, vy, w = self._command_velocity(np.array([self._k]))
+            return (float(vx[0]), float(vy[0]), float(w[0]))
+        return self._v_last
+
+    # ------------------------------------------------------------------ one batch
+    def _compute(self, n: int) -> None:
+        k0, G, dt = self._k, self.step_cycles, self.dt_s
+        if self._mode == "scenario":
+            u, w, phi = self._scenario_twist(self._scen_steps, n)
+            self._scen_steps += n
+        else:
+            vx, vy, om = self._command_velocity(k0 + np.arange(n + 1, dtype=np.int64))
+            u = 0.5 * (vx[:-1] + vx[1:]) * dt
+            w = 0.5 * (vy[:-1] + vy[1:]) * dt
+            phi = 0.5 * (om[:-1] + om[1:]) * dt
+        x0, y0, h0 = self._pose
+        heading = np.cumsum(np.concatenate(([h0], phi)))
+        dx_b, dy_b = twist_to_chord(u, w, phi)
+        c, s = np.cos(heading[:-1]), np.sin(heading[:-1])
+        xs = np.cumsum(np.concatenate(([x0], c * dx_b - s * dy_b)))
+        ys = np.cumsum(np.concatenate(([y0], s * dx_b + c * dy_b)))
+        # Wheels: travel = u_wheel . (v + omega z x r) * dt, r from O_C to the contact point.
+        travel, counts = [], []
+        edges: list[Edges] = []
+        for (uw, r), wheel, enc in zip(self._wheel_geo, self._wheels, self._encoders, strict=True):
+            ds = uw[0] * (u - phi * r[1]) + uw[1] * (w + phi * r[0])
+            tr, q = wheel.step(ds)
+            travel.append(tr)
+            counts.append(q)
+            edges.append(enc.edges(q, k0 * G, G))
+        self._push_edges(edges)
+        # Gyro frames sampled in (k0 G, (k0 + n) G].
+        gyro = self._gyro
+        last = (k0 + n) * G // gyro.period
+        if last > gyro.k:
+            ts = gyro.period * np.arange(gyro.k + 1, last + 1, dtype=np.int64)
+            j = (ts - 1) // G - k0
+            frac = (ts - (k0 + j) * G) / G
+            th = heading[j] + phi[j] * frac
+            cj, sj = np.cos(th), np.sin(th)
+            bvx, bvy = u[j] / dt, w[j] / dt
+            rec = gyro.sample(
+                k0 * G, (k0 + n) * G, th, (cj * bvx - sj * bvy, sj * bvx + cj * bvy), ts
+            )
+            self._pend_frames = self._pend_frames.join(rec)
+        # Truth at the step ends.
+        cxo, cyo = self.geometry.centre_m
+        ch, sh = np.cos(heading[1:]), np.sin(heading[1:])
+        truth = {
+            "cycle": (k0 + 1 + np.arange(n, dtype=np.int64)) * G,
+            "x_c": xs[1:],
+            "y_c": ys[1:],
+            "x_r": xs[1:] - (ch * cxo - sh * cyo),
+            "y_r": ys[1:] - (sh * cxo + ch * cyo),
+            "heading": heading[1:],
+            "travel_x": travel[0],
+            "travel_y": travel[1],
+            "counts_x": counts[0],
+            "counts_y": counts[1],
+        }
+        self._pend_truth = {
+            key: np.concatenate((self._pend_truth[key], truth[key])) for key in _TRUTH_KEYS
+        }
+        ds_last = (
+            (float(travel[0][-1]) - self._travel[0], float(travel[1][-1]) - self._travel[1])
+            if n == 1
+            else (float(travel[0][-1] - travel[0][-2]), float(travel[1][-1] - travel[1][-2]))
+        )
+        self._last_step = (
+            (float(xs[-2]), float(ys[-2]), float(heading[-2])),
+            (float(u[-1]), float(w[-1]), float(phi[-1])),
+            ds_last,
+        )
+        self._pose = (float(xs[-1]), float(ys[-1]), float(heading[-1]))
+        self._travel = (float(travel[0][-1]), float(travel[1][-1]))
+        self._v_last = (float(u[-1]) / dt, float(w[-1]) / dt, float(phi[-1]) / dt)
+        self._k = k0 + n
+
+    def _push_edges(self, edges: list[Edges]) -> None:
+        pe = self._pend_edges
+        self._pend_edges = {
+            "cycle": np.concatenate([pe["cycle"], *(e.cycle for e in edges)]),
+            "line": np.concatenate(
+                [pe["line"], *((e.line + 2 * i).astype(np.uint8) for i, e in enumerate(edges))]
+            ),
+            "level": np.concatenate([pe["level"], *(e.level for e in edges)]),
+            "glitch": np.concatenate([pe["glitch"], *(e.glitch for e in edges)]),
+        }
+
+    def _initial_truth(self) -> dict[str, np.ndarray]:
+        x, y, h = self.start_pose
+        cx, cy = self.geometry.centre_m
+        c, s = math.cos(h), math.sin(h)
+        values = {
+            "cycle": np.zeros(1, np.int64),
+            "x_c": np.array([x]),
+            "y_c": np.array([y]),
+            "x_r": np.array([x - (c * cx - s * cy)]),
+            "y_r": np.array([y - (s * cx + c * cy)]),
+            "heading": np.array([h]),
+            "travel_x": np.zeros(1),
+            "travel_y": np.zeros(1),
+            "counts_x": np.array([self._wheels[0].q0]),
+            "counts_y": np.array([self._wheels[1].q0]),
+        }
+        return values
+
+    # ------------------------------------------------------------------ hand-out
+    def _end_point(self, until: int) -> TruthPoint:
+        G = self.step_cycles
+        cx, cy = self.geometry.centre_m
+        if self._last_step is None:
+            x, y, h = self.start_pose
+            tx = ty = 0.0
+        else:
+            (x0, y0, h0), (u, w, phi), (dsx, dsy) = self._last_step
+            f = (until - (self._k - 1) * G) / G
+            dx, dy = twist_to_chord(np.array([u * f]), np.array([w * f]), np.array([phi * f]))
+            c0, s0 = math.cos(h0), math.sin(h0)
+            x = x0 + (c0 * float(dx[0]) - s0 * float(dy[0]))
+            y = y0 + (s0 * float(dx[0]) + c0 * float(dy[0]))
+            h = h0 + phi * f
+            tx = self._travel[0] - dsx * (1.0 - f)
+            ty = self._travel[1] - dsy * (1.0 - f)
+        c, s = math.cos(h), math.sin(h)
+        return TruthPoint(
+            cycle=until,
+            x_c_m=x,
+            y_c_m=y,
+            x_r_m=x - (c * cx - s * cy),
+            y_r_m=y - (s * cx + c * cy),
+            heading_rad=h,
+            travel_x_m=tx,
+            travel_y_m=ty,
+        )
+
+    def _emit(self, until: int) -> WorldChunk:
+        pe = self._pend_edges
+        order = np.lexsort((pe["line"], pe["cycle"]))
+        pe = {key: arr[order] for key, arr in pe.items()}
+        m = int(np.searchsorted(pe["cycle"], until, side="left"))
+        out_e = {key: arr[:m] for key, arr in pe.items()}
+        self._pend_edges = {key: arr[m:] for key, arr in pe.items()}
+
+        frames = self._pend_frames
+        nf = int(np.searchsorted(frames.start_cycle, until, side="left"))
+        now = frames.take(slice(0, nf))
+        self._pend_frames = frames.take(slice(nf, None))
+        bc, bv, fault = self._gyro.render(now)
+        pc, pv = self._pend_bytes
+        pc, pv = np.concatenate((pc, bc)), np.concatenate((pv, bv))
+        mb = int(np.searchsorted(pc, until, side="left"))
+        self._pend_bytes = (pc[mb:], pv[mb:])
+
+        pt = self._pend_truth
+        mt = int(np.searchsorted(pt["cycle"], until, side="left"))
+        out_t = {key: arr[:mt] for key, arr in pt.items()}
+        self._pend_truth = {key: arr[mt:] for key, arr in pt.items()}
+        return WorldChunk(
+            start_cycle=self._cursor,
+            end_cycle=until,
+            edge_cycle=out_e["cycle"],
+            edge_line=out_e["line"],
+            edge_level=out_e["level"],
+            edge_glitch=out_e["glitch"],
+            gyro_cycle=pc[:mb],
+            gyro_value=pv[:mb],
+            truth_cycle=out_t["cycle"],
+            truth_x_c_m=out_t["x_c"],
+            truth_y_c_m=out_t["y_c"],
+            truth_x_r_m=out_t["x_r"],
+            truth_y_r_m=out_t["y_r"],
+            truth_heading_rad=out_t["heading"],
+            truth_travel_x_m=out_t["travel_x"],
+            truth_travel_y_m=out_t["travel_y"],
+            truth_counts_x=out_t["counts_x"],
+            truth_counts_y=out_t["counts_y"],
+            frame_sample_cycle=now.sample_cycle,
+            frame_start_cycle=now.start_cycle,
+            frame_sequence=now.sequence,
+            frame_fault=fault,
+            frame_true_dtheta_rad=now.true_dtheta_rad,
+            end=self._end_point(until),
+        )
+
+
+def run_world(
+    scenario: Scenario | str,
+    profile: Profile | str = "ideal",
+    seed: int = 0,
+    duration_s: float | None = None,
+    **kwargs: Any,
+) -> WorldChunk:
+    """One whole run as a single chunk (convenience over :class:`World`)."""
+    return World(scenario, profile, seed, **kwargs).run(duration_s)

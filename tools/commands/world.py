@@ -1,0 +1,103 @@
+"""``opws world``: run a scenario in the simulated world and write what a board would sense.
+
+Writes ``truth.tum`` (robot centre), ``truth_odometer.tum``, ``gyro.bin`` and
+``gyro_bytes.csv`` (the gyro UART stream and the cycle of each byte), ``encoders.csv`` (one row
+per A/B edge) and ``world.json`` into ``--out``. A bad scenario, profile or option is refused
+with one line (exit 2) before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenario",
+        required=True,
+        metavar="NAME|FILE",
+        help="built-in scenario (see 'opws scenarios') or a .toml/.json file",
+    )
+    parser.add_argument(
+        "--profile",
+        default="paper",
+        metavar="NAME|FILE",
+        help="error profile: ideal, paper (default), harsh, or a .toml/.json file",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="run length in s (default: the scenario's; longer adds a still tail)",
+    )
+    parser.add_argument(
+        "--speed", type=float, metavar="MPS", help="cruise speed of every line and arc (m/s)"
+    )
+    parser.add_argument(
+        "--hardware",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a hardware field, e.g. counts_per_rev_x=8192 (repeatable)",
+    )
+    parser.add_argument(
+        "--clock-hz", type=int, default=168_000_000, help="MCU clock (default 168000000)"
+    )
+
+
+def _parse_hardware(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--hardware: expected KEY=VALUE, got {item!r}")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"--hardware {key}: expected a number, got {value!r}") from None
+        out[key.strip()] = int(number) if number.is_integer() else number
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from firmware_model.world import World, WorldConfigError
+    from firmware_model.world._files import write_run
+
+    try:
+        if args.seed < 0:
+            raise ValueError(f"--seed: expected a non-negative integer, got {args.seed}")
+        if args.duration is not None and not 0.0 < args.duration <= 86400.0:
+            raise ValueError(f"--duration: expected 0..86400 s, got {args.duration:g}")
+        hardware = _parse_hardware(args.hardware)
+        world = World(args.scenario, args.profile, args.seed, args.clock_hz, hardware, args.speed)
+    except (WorldConfigError, ValueError) as err:
+        print(f"opws world: error: {err}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    facts = write_run(world, args.out, args.duration)
+    wall = time.perf_counter() - start
+    t = facts["totals"]
+    end = facts["end"]
+    print(
+        f"{world.scenario.name} / {world.profile.name} / seed {world.seed}: "
+        f"{facts['duration_s']:.3f} s simulated in {wall:.2f} s wall "
+        f"({facts['duration_s'] / wall:.1f}x real time)"
+    )
+    print(
+        f"  {t['edges']} encoder edges ({t['glitch_edges']} in bounces), {t['frames']} gyro "
+        f"frames ({t['frames_faulted']} faulted), {t['gyro_bytes']} gyro bytes"
+    )
+    print(
+        f"  wheel travel x {end['travel_x_m'] * 1000:.3f} mm, y {end['travel_y_m'] * 1000:.3f} mm;"
+        f" end O_C ({end['x_c_m']:.4f}, {end['y_c_m']:.4f}) m, heading "
+        f"{end['heading_rad']:.5f} rad"
+    )
+    print(
+        f"  wrote {args.out}/{{truth.tum, truth_odometer.tum, gyro.bin, gyro_bytes.csv, "
+        "encoders.csv, world.json}"
+    )
+    return 0
