@@ -91,13 +91,16 @@ class StreamAssembler:
     Args:
         step_us: the device's dead-reckoning period ΔT, µs (``pose_seq`` grows by one per
             step); learned from the stream when ``None``.
-        stride: sequence increment between consecutive streamed poses (the stream divider).
+        stride: sequence increment between consecutive streamed poses (the stream divider);
+            when ``None`` the first increment seen is taken (and any smaller one later).
         hold_s: longest time a pose waits for its velocity/raw parts, s.
     """
 
-    def __init__(self, step_us: int | None = None, stride: int = 1, hold_s: float = 0.003) -> None:
+    def __init__(
+        self, step_us: int | None = None, stride: int | None = None, hold_s: float = 0.003
+    ) -> None:
         self.step_us = step_us
-        self.stride = max(1, stride)
+        self.stride = None if stride is None else max(1, stride)
         self.hold_s = hold_s
         self.stats = AssemblerStats()
         self.restarted = 0  # restarts not yet reported by the owner
@@ -176,7 +179,7 @@ class StreamAssembler:
             seq = unwrap(part.seq, part.seq_bits, last.seq)
         else:
             step = self.step_us
-            hint = round(dt_us / step) if step and dt_us > 0 else self.stride
+            hint = round(dt_us / step) if step and dt_us > 0 else (self.stride or 1)
             seq = unwrap(part.seq, part.seq_bits, last.seq, hint)
         delta = seq - last.seq
         if dt_us < -RESTART_BACK_US or (delta <= 0 and dt_us > 0):
@@ -191,7 +194,7 @@ class StreamAssembler:
         if delta <= 0:
             self.stats.duplicates += 1
             return out
-        if delta < self.stride:
+        if self.stride is None or delta < self.stride:
             self.stride = delta
         if self.step_us is None and dt_us > 0 and delta <= 8:
             self._learn_step(dt_us, delta)

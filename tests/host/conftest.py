@@ -1,0 +1,126 @@
+"""Fixtures of the host tests: leak checks and fake boards on every link.
+
+Contract tests take the ``bench`` fixture: a :class:`Bench` with the URL of a device and, when
+the device is our fake board, the fake itself (for fault injection and independent checks).
+To run the contract tests against another device (the simulated board of ``opws serve``, or real
+hardware), set ``OPWS_CONTRACT_URL``: it is added as one more ``external`` bench, on which the
+tests that need the fake's fault injection are not collected (``fake_bench`` only yields fakes).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from fakedevice import FakeDevice, make_link
+
+#: Links a fake board can appear on, with the pose rate used there (slcan's ASCII is slow).
+LINKS = {"pty": 500.0, "tcp": 500.0, "can-virtual": 500.0, "slcan": 200.0}
+SERIAL_LINKS = ("pty", "tcp")
+VANISHING_LINKS = ("pty", "tcp", "slcan")
+
+
+def _fds() -> dict[int, str]:
+    out = {}
+    for name in os.listdir("/proc/self/fd"):
+        try:
+            out[int(name)] = os.readlink(f"/proc/self/fd/{name}")
+        except OSError:
+            continue  # the directory handle of listdir itself, already closed
+    return out
+
+
+@pytest.fixture(autouse=True)
+def no_leaks() -> Iterator[None]:
+    """Fail a test that leaves a thread running or a file descriptor (port, socket) open."""
+    threads = set(threading.enumerate())
+    fds = _fds()
+    yield
+    deadline = time.monotonic() + 2.0
+    while True:
+        new_threads = [t for t in threading.enumerate() if t not in threads and t.is_alive()]
+        now = _fds()
+        new_fds = {fd: target for fd, target in now.items() if fds.get(fd) != target}
+        if not new_threads and not new_fds:
+            return
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.01)
+    pytest.fail(f"leaked threads {[t.name for t in new_threads]}, open fds {new_fds}")
+
+
+@dataclass
+class Bench:
+    """A device under test: its URL, and the fake board behind it (None for an external one)."""
+
+    kind: str
+    url: str
+    fake: FakeDevice | None
+
+    @property
+    def is_can(self) -> bool:
+        return self.url.startswith("can://")
+
+
+def start_fake(kind: str, **options: object) -> FakeDevice:
+    options.setdefault("rate_hz", LINKS[kind])
+    return FakeDevice(make_link(kind), **options)  # type: ignore[arg-type]
+
+
+def _bench_params() -> list[str]:
+    params = list(LINKS)
+    if os.environ.get("OPWS_CONTRACT_URL"):
+        params.append("external")
+    return params
+
+
+@pytest.fixture(params=_bench_params())
+def bench(request: pytest.FixtureRequest) -> Iterator[Bench]:
+    """Every link a device is reachable on here (plus ``OPWS_CONTRACT_URL`` if set)."""
+    if request.param == "external":
+        yield Bench("external", os.environ["OPWS_CONTRACT_URL"], None)
+        return
+    fake = start_fake(request.param)
+    try:
+        yield Bench(request.param, fake.url, fake)
+    finally:
+        fake.stop()
+
+
+@pytest.fixture(params=list(LINKS))
+def fake_bench(request: pytest.FixtureRequest) -> Iterator[Bench]:
+    """A fake board on every link (for tests that inject faults)."""
+    fake = start_fake(request.param)
+    try:
+        yield Bench(request.param, fake.url, fake)
+    finally:
+        fake.stop()
+
+
+@pytest.fixture(params=SERIAL_LINKS)
+def serial_fake(request: pytest.FixtureRequest) -> Iterator[Bench]:
+    """A fake board on each serial link."""
+    fake = start_fake(request.param)
+    try:
+        yield Bench(request.param, fake.url, fake)
+    finally:
+        fake.stop()
+
+
+@pytest.fixture
+def pty_fake() -> Iterator[Bench]:
+    """One fake board on a pty (for tests that need only one link)."""
+    fake = start_fake("pty")
+    try:
+        yield Bench("pty", fake.url, fake)
+    finally:
+        fake.stop()
