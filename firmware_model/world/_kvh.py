@@ -18,6 +18,8 @@ offset size   content
 
 from __future__ import annotations
 
+import struct
+
 import crcmod.predefined
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +33,10 @@ STATUS_GYRO_Z_FAULT = 0x73
 
 # The CRC table comes from crcmod's definition of CRC-32/MPEG-2, so the polynomial is crcmod's.
 _TABLE = np.array(crcmod.predefined.Crc("crc-32-mpeg").table, dtype=np.uint32)
+_CRC = crcmod.predefined.mkCrcFun("crc-32-mpeg")
+_BODY = struct.Struct(">4s6fBBh")
+#: Below this many frames the per-frame path (struct + crcmod's C CRC) is faster than numpy.
+_SCALAR_MAX = 24
 
 U8 = npt.NDArray[np.uint8]
 
@@ -68,6 +74,8 @@ def encode_frames(
     n = gyro_rad.shape[0]
     if np.any(status & 0x88) or np.any(sequence > 127):
         raise ValueError("status bits 3/7 must be 0 and sequence 0..127")
+    if n <= _SCALAR_MAX:
+        return _encode_few(gyro_rad, accel_g, status, sequence, temp_c, crc_xor)
     out = np.empty((n, FRAME_BYTES), dtype=np.uint8)
     out[:, 0:4] = np.frombuffer(HEADER, dtype=np.uint8)
     out[:, 4:16] = gyro_rad.astype(">f4").view(np.uint8).reshape(n, 12)
@@ -82,10 +90,30 @@ def encode_frames(
     return out
 
 
+def _encode_few(
+    gyro_rad: npt.NDArray[np.float64],
+    accel_g: npt.NDArray[np.float64],
+    status: U8,
+    sequence: U8,
+    temp_c: npt.NDArray[np.int16],
+    crc_xor: npt.NDArray[np.uint32] | None,
+) -> U8:
+    """Same bytes as the vectorised path, frame by frame (for the few frames of a window).
+
+    float64 -> float32 rounds to nearest-even in both struct and numpy.
+    """
+    out = bytearray()
+    g32 = gyro_rad.astype(np.float32).tolist()
+    a32 = accel_g.astype(np.float32).tolist()
+    xor = [0] * len(g32) if crc_xor is None else crc_xor.tolist()
+    for i, (g, a) in enumerate(zip(g32, a32, strict=True)):
+        body = _BODY.pack(HEADER, *g, *a, int(status[i]), int(sequence[i]), int(temp_c[i]))
+        out += body + struct.pack(">I", _CRC(body) ^ xor[i])
+    return np.frombuffer(bytes(out), dtype=np.uint8).reshape(len(g32), FRAME_BYTES)
+
+
 def decode_frame(frame: bytes) -> dict[str, object]:
     """Decode one frame (for tests and tools); raises ``ValueError`` on a malformed frame."""
-    import struct
-
     if len(frame) != FRAME_BYTES or frame[:4] != HEADER:
         raise ValueError("not a 36-byte Format A frame")
     gx, gy, gz, ax, ay, az = struct.unpack(">6f", frame[4:28])

@@ -8,6 +8,7 @@ with the distance along a translational segment (the paper's formula (9)).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import Any
@@ -432,18 +433,33 @@ def _progress(tau: F64, v_in: F64, v_peak: F64, v_out: F64, a: F64, length: F64)
     return np.clip(s, 0.0, length)
 
 
+_PIECE_COLUMNS = (
+    "t0_s", "duration_s", "length", "v_in", "v_peak", "v_out", "accel", "x0_m", "y0_m",
+    "heading0_rad", "heading1_rad", "dir_rad", "radius_m", "sign",
+)  # fmt: skip
+_KIND_CODE = {"line": 0, "arc": 1, "spin": 2, "pause": 3}
+
+
+@functools.lru_cache(maxsize=64)
+def _piece_table(pieces: tuple[Piece, ...]) -> dict[str, np.ndarray]:
+    """Columns of the pieces as arrays (cached: evaluated every window)."""
+    table = {n: np.array([getattr(q, n) for q in pieces], dtype=np.float64) for n in _PIECE_COLUMNS}
+    table["kind"] = np.array([_KIND_CODE[q.kind] for q in pieces])
+    return table
+
+
 def _evaluate(sc: Scenario, t: F64) -> tuple[F64, F64, F64]:
     x0, y0, h0 = sc.start
     if not sc.pieces:
         return (np.full(t.shape, x0), np.full(t.shape, y0), np.full(t.shape, h0))
-    p = sc.pieces
-    starts = np.array([q.t0_s for q in p])
-    idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(p) - 1)
+    table = _piece_table(sc.pieces)
+    starts = table["t0_s"]
+    idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(sc.pieces) - 1)
 
     def col(name: str) -> F64:
-        return np.array([getattr(q, name) for q in p], dtype=np.float64)[idx]
+        return table[name][idx]
 
-    kind = np.array([{"line": 0, "arc": 1, "spin": 2, "pause": 3}[q.kind] for q in p])[idx]
+    kind = table["kind"][idx]
     dur, length = col("duration_s"), col("length")
     tau = np.clip(t - col("t0_s"), 0.0, dur)
     s = _progress(tau, col("v_in"), col("v_peak"), col("v_out"), col("accel"), length)

@@ -30,6 +30,8 @@ class Num:
     doc: str = ""
 
     def text(self) -> str:
+        if self.integer:
+            return f"{int(self.lo)}..{int(self.hi)} {self.unit}".rstrip()
         return f"{self.lo:g}..{self.hi:g} {self.unit}".rstrip()
 
 
@@ -42,7 +44,7 @@ class Choice:
     doc: str = ""
 
     def text(self) -> str:
-        return "|".join(str(v) for v in self.values)
+        return "|".join(str(v).lower() if isinstance(v, bool) else str(v) for v in self.values)
 
 
 @dataclass(frozen=True)
@@ -211,6 +213,13 @@ def describe(spec: Table, prefix: str = "") -> list[tuple[str, str, str, str]]:
             for name, variant in sub.variants.items():
                 rows += describe(variant, f"{path}[{sub.tag}={name}]")
         else:
-            default = "required" if sub.default is REQUIRED else repr(sub.default)
+            if sub.default is REQUIRED:
+                default = "required"
+            elif sub.default is None:
+                default = "-"
+            elif isinstance(sub.default, bool):
+                default = str(sub.default).lower()
+            else:
+                default = repr(sub.default)
             rows.append((path, sub.text(), default, sub.doc))
     return rows

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -39,3 +41,13 @@ def chord_to_twist(dx: F64, dy: F64, phi: F64) -> tuple[F64, F64]:
     a, b = _ab(phi)
     den = a * a + b * b
     return (a * dx + b * dy) / den, (-b * dx + a * dy) / den
+
+
+def twist_to_chord_1(u: float, w: float, phi: float) -> tuple[float, float]:
+    """Scalar :func:`twist_to_chord` (same series switch), for single points."""
+    if abs(phi) < _SMALL:
+        p2 = phi * phi
+        a, b = 1.0 - p2 / 6.0 + p2 * p2 / 120.0, phi / 2.0 - phi * p2 / 24.0
+    else:
+        a, b = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
+    return a * u - b * w, b * u + a * w

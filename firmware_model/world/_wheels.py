@@ -79,6 +79,10 @@ class Wheel:
         self._rng_loss_len = rng_loss_len
         self._tau_steps = errors.spin_down_ms * 1e-3 / dt_s
 
+    def generators(self) -> tuple[np.random.Generator, ...]:
+        """The wheel's random streams (for snapshots)."""
+        return (self._rng_floor, self._rng_loss, self._rng_loss_len)
+
     def counts_of(self, rolled_m: F64) -> F64:
         """Encoder position (counts, float) for a rolled distance, with the roller ripple."""
         ripple = self.ripple_amp_m * (

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -30,7 +31,7 @@ from firmware_model.world._hardware import (
 )
 from firmware_model.world._profile import Profile, load_profile
 from firmware_model.world._scenario import Scenario, load_scenario
-from firmware_model.world._se2 import chord_to_twist, twist_to_chord
+from firmware_model.world._se2 import chord_to_twist, twist_to_chord, twist_to_chord_1
 from firmware_model.world._time import seconds_to_cycles
 from firmware_model.world._wheels import Wheel
 
@@ -41,6 +42,10 @@ I64 = npt.NDArray[np.int64]
 STEP_S = 0.0001
 #: Steps computed per batch at most (bounds memory in long windows).
 MAX_BATCH_STEPS = 10_000
+#: Most steps computed ahead of the last window (speculation, undone by a command).
+MAX_LOOKAHEAD_STEPS = 1000
+#: Windows without a command or release before the world starts computing ahead.
+QUIET_WINDOWS = 4
 
 _TRUTH_KEYS = (
     "cycle",
@@ -53,6 +58,12 @@ _TRUTH_KEYS = (
     "travel_y",
     "counts_x",
     "counts_y",
+    # twist and wheel travel of the step that ends at the sample:
+    "u",
+    "w",
+    "phi",
+    "ds_x",
+    "ds_y",
 )
 
 
@@ -165,10 +176,9 @@ class World:
         self._mode = "scenario"
         self._scen_steps = 0  # scenario time in steps (frozen while commanded)
         self._cmd: tuple[int, tuple[float, float, float], tuple[float, float, float]] | None = None
-        self._last_step: (
-            tuple[tuple[float, ...], tuple[float, float, float], tuple[float, float]] | None
-        ) = None
-        self._travel = (0.0, 0.0)
+        self._snap: dict[str, Any] | None = None  # state at the start of the speculation
+        self._quiet = 0  # windows since the last command or release
+        self._last_sample: dict[str, float] | None = None  # last truth sample handed out
 
         self._pend_edges: dict[str, np.ndarray] = {
             "cycle": np.zeros(0, np.int64),
@@ -193,8 +203,9 @@ class World:
 
     @property
     def step_boundary(self) -> int:
-        """Cycle from which a command or release given now takes effect."""
-        return self._k * self.step_cycles
+        """Cycle from which a command or release given now takes effect (the first physics
+        step boundary at or after :attr:`cycle`)."""
+        return -(-self._cursor // self.step_cycles) * self.step_cycles
 
     def nominal_config(self) -> dict[str, float | int]:
         """Firmware configuration of the nominal robot (``protocol.catalogue`` PARAMS names)."""
@@ -222,6 +233,7 @@ class World:
                 f"command: expected |v| <= {hw.max_speed_mps:g} m/s and |omega| <= "
                 f"{hw.max_omega_radps:g} rad/s, got ({vx_mps:g}, {vy_mps:g}, {omega_radps:g})"
             )
+        self._rewind()
         v0 = self._velocity_now()
         self._cmd = (self._k, v0, (float(vx_mps), float(vy_mps), float(omega_radps)))
         self._mode = "command"
@@ -235,6 +247,7 @@ class World:
         """
         if self._mode != "command":
             return
+        self._rewind()
         now = self._velocity_now()
         want = self._scenario_velocity(self._scen_steps)
         hw = self.hardware
@@ -275,8 +288,15 @@ class World:
                 f"advance: expected an integer cycle >= {self._cursor}, got {until_cycle!r}"
             )
         target = -(-until_cycle // self.step_cycles)
-        while self._k < target:
-            self._compute(min(target - self._k, MAX_BATCH_STEPS))
+        if self._k < target:
+            self._compute_to(target)
+            self._snap = None
+            self._quiet += 1
+            if self._quiet >= QUIET_WINDOWS:
+                # Compute ahead; a command or release in the next windows undoes it.
+                ahead = min(MAX_LOOKAHEAD_STEPS, 10 << min(self._quiet - QUIET_WINDOWS, 10))
+                self._snap = self._snapshot()
+                self._compute_to(target + ahead)
         chunk = self._emit(until_cycle)
         self._cursor = until_cycle
         return chunk
@@ -342,6 +362,62 @@ class World:
             return (float(vx[0]), float(vy[0]), float(w[0]))
         return self._v_last
 
+    # ------------------------------------------------------------------ speculation
+    def _compute_to(self, target: int) -> None:
+        while self._k < target:
+            self._compute(min(target - self._k, MAX_BATCH_STEPS))
+
+    def _snapshot(self) -> dict[str, Any]:
+        """Everything :meth:`_compute` changes, to undo a speculation."""
+        return {
+            "k": self._k, "pose": self._pose, "v_last": self._v_last, "mode": self._mode,
+            "scen": self._scen_steps, "cmd": self._cmd,
+            "wheels": [
+                (replace(w.state), *(g.bit_generator.state for g in w.generators()))
+                for w in self._wheels
+            ],
+            "encoders": [
+                (e.q_prev, e.n_prev, e.last_cycle, e.rng.bit_generator.state)
+                for e in self._encoders
+            ],
+            "gyro": (
+                self._gyro.k, self._gyro.theta_last, self._gyro.v_last, self._gyro.gm,
+                self._gyro.rng.bit_generator.state,
+            ),
+            "edges": self._pend_edges, "truth": self._pend_truth, "frames": self._pend_frames,
+        }  # fmt: skip
+
+    def _rewind(self) -> None:
+        """Bring the computed physics back to :attr:`step_boundary` (undo speculation)."""
+        self._quiet = 0
+        b = self.step_boundary // self.step_cycles
+        if self._k > b:
+            snap = self._snap
+            assert snap is not None and snap["k"] <= b
+            self._k, self._pose, self._v_last = snap["k"], snap["pose"], snap["v_last"]
+            self._mode, self._scen_steps, self._cmd = snap["mode"], snap["scen"], snap["cmd"]
+            for wheel, (state, *rng) in zip(self._wheels, snap["wheels"], strict=True):
+                wheel.state = replace(state)
+                for g, st in zip(wheel.generators(), rng, strict=True):
+                    g.bit_generator.state = st
+            for enc, (q, n, last, st) in zip(self._encoders, snap["encoders"], strict=True):
+                enc.q_prev, enc.n_prev, enc.last_cycle = q, n, last
+                enc.rng.bit_generator.state = st
+            gy = self._gyro
+            gy.k, gy.theta_last, gy.v_last, gy.gm, gy.rng.bit_generator.state = snap["gyro"]
+            self._pend_edges, self._pend_truth = snap["edges"], snap["truth"]
+            self._pend_frames = snap["frames"]
+            self._compute_to(b)
+            # What was handed out since the snapshot came out again, identical: drop it.
+            cur = self._cursor
+            pe, pt, fr = self._pend_edges, self._pend_truth, self._pend_frames
+            m = int(np.searchsorted(pe["cycle"], cur, side="left"))
+            self._pend_edges = {key: arr[m:] for key, arr in pe.items()}
+            m = int(np.searchsorted(pt["cycle"], cur, side="left"))
+            self._pend_truth = {key: arr[m:] for key, arr in pt.items()}
+            self._pend_frames = fr.take(slice(int(np.searchsorted(fr.start_cycle, cur)), None))
+        self._snap = None
+
     # ------------------------------------------------------------------ one batch
     def _compute(self, n: int) -> None:
         k0, G, dt = self._k, self.step_cycles, self.dt_s
@@ -360,11 +436,12 @@ class World:
         xs = np.cumsum(np.concatenate(([x0], c * dx_b - s * dy_b)))
         ys = np.cumsum(np.concatenate(([y0], s * dx_b + c * dy_b)))
         # Wheels: travel = u_wheel . (v + omega z x r) * dt, r from O_C to the contact point.
-        travel, counts = [], []
+        travel, counts, ds_all = [], [], []
         edges: list[Edges] = []
         for (uw, r), wheel, enc in zip(self._wheel_geo, self._wheels, self._encoders, strict=True):
             ds = uw[0] * (u - phi * r[1]) + uw[1] * (w + phi * r[0])
             tr, q = wheel.step(ds)
+            ds_all.append(ds)
             travel.append(tr)
             counts.append(q)
             edges.append(enc.edges(q, k0 * G, G))
@@ -397,28 +474,23 @@ class World:
             "travel_y": travel[1],
             "counts_x": counts[0],
             "counts_y": counts[1],
+            "u": u,
+            "w": w,
+            "phi": phi,
+            "ds_x": ds_all[0],
+            "ds_y": ds_all[1],
         }
         self._pend_truth = {
             key: np.concatenate((self._pend_truth[key], truth[key])) for key in _TRUTH_KEYS
         }
-        ds_last = (
-            (float(travel[0][-1]) - self._travel[0], float(travel[1][-1]) - self._travel[1])
-            if n == 1
-            else (float(travel[0][-1] - travel[0][-2]), float(travel[1][-1] - travel[1][-2]))
-        )
-        self._last_step = (
-            (float(xs[-2]), float(ys[-2]), float(heading[-2])),
-            (float(u[-1]), float(w[-1]), float(phi[-1])),
-            ds_last,
-        )
         self._pose = (float(xs[-1]), float(ys[-1]), float(heading[-1]))
-        self._travel = (float(travel[0][-1]), float(travel[1][-1]))
         self._v_last = (float(u[-1]) / dt, float(w[-1]) / dt, float(phi[-1]) / dt)
         self._k = k0 + n
 
     def _push_edges(self, edges: list[Edges]) -> None:
+        """Merge new edges into the pending ones, sorted by (cycle, line)."""
         pe = self._pend_edges
-        self._pend_edges = {
+        merged = {
             "cycle": np.concatenate([pe["cycle"], *(e.cycle for e in edges)]),
             "line": np.concatenate(
                 [pe["line"], *((e.line + 2 * i).astype(np.uint8) for i, e in enumerate(edges))]
@@ -426,6 +498,8 @@ class World:
             "level": np.concatenate([pe["level"], *(e.level for e in edges)]),
             "glitch": np.concatenate([pe["glitch"], *(e.glitch for e in edges)]),
         }
+        order = np.lexsort((merged["line"], merged["cycle"]))
+        self._pend_edges = {key: arr[order] for key, arr in merged.items()}
 
     def _initial_truth(self) -> dict[str, np.ndarray]:
         x, y, h = self.start_pose
@@ -443,25 +517,28 @@ class World:
             "counts_x": np.array([self._wheels[0].q0]),
             "counts_y": np.array([self._wheels[1].q0]),
         }
+        for key in ("u", "w", "phi", "ds_x", "ds_y"):
+            values[key] = np.zeros(1)
         return values
 
     # ------------------------------------------------------------------ hand-out
-    def _end_point(self, until: int) -> TruthPoint:
+    def _end_point(self, until: int, pending: dict[str, np.ndarray]) -> TruthPoint:
+        """Truth at exactly ``until``: a sample, or the last one moved along the next step."""
         G = self.step_cycles
-        cx, cy = self.geometry.centre_m
-        if self._last_step is None:
-            x, y, h = self.start_pose
-            tx = ty = 0.0
+        nxt = {key: float(pending[key][0]) for key in ("u", "w", "phi", "ds_x", "ds_y")}
+        if until % G == 0:
+            base = {key: float(arr[0]) for key, arr in pending.items()}
+            f = 0.0
         else:
-            (x0, y0, h0), (u, w, phi), (dsx, dsy) = self._last_step
-            f = (until - (self._k - 1) * G) / G
-            dx, dy = twist_to_chord(np.array([u * f]), np.array([w * f]), np.array([phi * f]))
-            c0, s0 = math.cos(h0), math.sin(h0)
-            x = x0 + (c0 * float(dx[0]) - s0 * float(dy[0]))
-            y = y0 + (s0 * float(dx[0]) + c0 * float(dy[0]))
-            h = h0 + phi * f
-            tx = self._travel[0] - dsx * (1.0 - f)
-            ty = self._travel[1] - dsy * (1.0 - f)
+            assert self._last_sample is not None
+            base, f = self._last_sample, (until - (until // G) * G) / G
+        dx, dy = twist_to_chord_1(nxt["u"] * f, nxt["w"] * f, nxt["phi"] * f)
+        h0 = base["heading"]
+        c0, s0 = math.cos(h0), math.sin(h0)
+        x = base["x_c"] + (c0 * dx - s0 * dy)
+        y = base["y_c"] + (s0 * dx + c0 * dy)
+        h = h0 + nxt["phi"] * f
+        cx, cy = self.geometry.centre_m
         c, s = math.cos(h), math.sin(h)
         return TruthPoint(
             cycle=until,
@@ -470,14 +547,12 @@ class World:
             x_r_m=x - (c * cx - s * cy),
             y_r_m=y - (s * cx + c * cy),
             heading_rad=h,
-            travel_x_m=tx,
-            travel_y_m=ty,
+            travel_x_m=base["travel_x"] + nxt["ds_x"] * f,
+            travel_y_m=base["travel_y"] + nxt["ds_y"] * f,
         )
 
     def _emit(self, until: int) -> WorldChunk:
         pe = self._pend_edges
-        order = np.lexsort((pe["line"], pe["cycle"]))
-        pe = {key: arr[order] for key, arr in pe.items()}
         m = int(np.searchsorted(pe["cycle"], until, side="left"))
         out_e = {key: arr[:m] for key, arr in pe.items()}
         self._pend_edges = {key: arr[m:] for key, arr in pe.items()}
@@ -496,6 +571,9 @@ class World:
         mt = int(np.searchsorted(pt["cycle"], until, side="left"))
         out_t = {key: arr[:mt] for key, arr in pt.items()}
         self._pend_truth = {key: arr[mt:] for key, arr in pt.items()}
+        if mt:
+            self._last_sample = {key: float(arr[mt - 1]) for key, arr in pt.items()}
+        end = self._end_point(until, self._pend_truth)
         return WorldChunk(
             start_cycle=self._cursor,
             end_cycle=until,
@@ -520,7 +598,7 @@ class World:
             frame_sequence=now.sequence,
             frame_fault=fault,
             frame_true_dtheta_rad=now.true_dtheta_rad,
-            end=self._end_point(until),
+            end=end,
         )
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_model.world import World, WorldChunk
+from firmware_model.world import World, WorldChunk, WorldError
 
 MS = 168_000
 
@@ -67,8 +67,6 @@ def test_commands_between_windows_are_window_independent():
 
 
 def test_release_resumes_the_scenario_and_refuses_a_velocity_jump():
-    from firmware_model.world import WorldError
-
     w = World("straight-x", "ideal", seed=0)
     w.advance(1000 * MS)  # still in the settle pause
     w.command(0.0, 0.3, 0.0)
@@ -101,3 +99,33 @@ def test_advance_refuses_going_back():
         w.command(float("nan"), 0.0, 0.0)
     with pytest.raises(ValueError):
         w.command(9.0, 0.0, 0.0)
+
+
+def test_commands_at_unaligned_cycles_with_speculation_and_faults():
+    """Commands and gyro faults at arbitrary cycles; the windows between them differ."""
+    rng = np.random.default_rng(4)
+    events = sorted(int(c) for c in rng.integers(1, 1500 * MS, 12))
+    cmds = [tuple(rng.uniform(-0.5, 0.5, 3)) for _ in events]
+
+    def drive(split_seed: int) -> WorldChunk:
+        w = World("square", "harsh", seed=2)
+        r = np.random.default_rng(split_seed)
+        chunks = []
+        for i, (at, cmd) in enumerate(zip(events, cmds, strict=True)):
+            while w.cycle < at:
+                chunks.append(w.advance(min(at, w.cycle + int(r.integers(1, 30 * MS)))))
+            if i % 3 == 2:
+                w.inject_gyro_fault("crc", 2)
+            if i % 4 == 3:
+                try:
+                    w.release()  # refused when the base still moves: the same in both runs
+                except WorldError:
+                    w.command(0.0, 0.0, 0.0)
+            else:
+                w.command(*cmd)
+        chunks.append(w.advance(2000 * MS))
+        return WorldChunk.concatenate(chunks)
+
+    a, b = drive(1), drive(2)
+    assert_same(a, b)
+    assert np.count_nonzero(a.frame_fault) >= 8
