@@ -1,0 +1,372 @@
+"""Batched fast path for EXTI edge interrupts: a window of edges per numpy pass.
+
+When the CPU is asleep with nothing pending and the next events are EXTI edges, the edges up
+to the next other event are served in one pass instead of one event each. The pass computes
+the exact schedule the scalar kernel would produce:
+
+- an edge whose handler (12-cycle entry, body, 10-cycle exit) ends before the next request
+  is "solo": it starts at ``request + 12`` (vectorised);
+- the rare clusters of interacting edges (tail-chaining, pop preemption, lost edges) are
+  replayed by a small loop with the kernel's rules for one priority level.
+
+Handler costs depend on what the handler reads, which depends on when it starts, so the pass
+guesses each cost (the last cost of that line), schedules, reads ``IDR`` at every start, runs
+the firmware's batch handler and checks that it returned the guessed costs; if not, it
+restores the firmware's state and iterates with the returned costs. Causality makes the
+fixed point unique: the cost of invocation ``k`` depends only on reads ``0..k``.
+
+Preconditions (else the scalar kernel runs): every edge of the window is on a dedicated EXTI
+vector (lines 0..4) whose handler has a batch form, all these vectors are enabled and share
+one priority and one batch object, and no mask (PRIMASK/BASEPRI) stops them. The batch form
+must be equivalent to calling the scalar handler once per invocation, where the scalar
+handler clears its line's ``EXTI_PR`` bit when it starts, reads only ``GPIO IDR`` and its own
+state, and has no other side effect (:class:`ExtiBatchHandler`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from firmware_model.mcu._core import (
+    ENTRY_CYCLES,
+    EXIT_CYCLES,
+    NEVER,
+    TAIL_CHAIN_CYCLES,
+    Core,
+)
+from firmware_model.mcu._errors import HandlerError
+from firmware_model.mcu._trace import TraceKind
+
+if TYPE_CHECKING:
+    from firmware_model.mcu._gpio import Exti, Gpio
+
+_SOLO = ENTRY_CYCLES + EXIT_CYCLES
+
+
+class ExtiBatchHandler(Protocol):
+    """The vectorised form of one or more EXTI handlers (see the module docstring)."""
+
+    def run_batch(
+        self, irqs: NDArray[np.int64], idr: NDArray[np.int64], starts: NDArray[np.int64]
+    ) -> NDArray[np.int64]:
+        """Apply the handler invocations in order and return each one's cycle cost.
+
+        Args:
+            irqs: CMSIS IRQ number of each invocation (EXTI0..EXTI4).
+            idr: the GPIO IDR value the invocation reads at its start.
+            starts: the cycle each invocation starts at.
+        """
+        ...
+
+    def save(self) -> Any:
+        """A snapshot of the state ``run_batch`` changes."""
+        ...
+
+    def restore(self, state: Any) -> None:
+        """Go back to a snapshot taken by :meth:`save`."""
+        ...
+
+
+class ExtiBatchPath:
+    """The fast path bound to one MCU's core, EXTI and GPIO."""
+
+    #: Fewest edges worth a numpy pass (fewer go through the scalar kernel).
+    min_edges = 8
+    #: Speculation rounds before giving the window to the scalar kernel.
+    max_rounds = 4
+
+    def __init__(self, core: Core, exti: Exti, gpio: Gpio) -> None:
+        self._core = core
+        self._exti = exti
+        self._gpio = gpio
+        self._guess = np.ones(16, np.int64)
+        self._skip_until = -1
+        self._line_exc = np.asarray(exti._line_exc, np.int64)
+        self._table_version = -1
+        self._table: tuple[NDArray[np.bool_], Any, int] = (np.zeros(16, bool), None, -1)
+        #: Edges served by the fast path, and windows it served.
+        self.edges = 0
+        self.windows = 0
+        self.fallbacks = 0
+
+    def _line_table(self) -> tuple[NDArray[np.bool_], Any, int]:
+        """Which lines can be batched now, their common batch object and priority."""
+        core = self._core
+        if core.version != self._table_version:
+            self._table = self._build_table()
+            self._table_version = core.version
+        ok, obj, prio = self._table
+        pr = self._exti._pr
+        if pr:
+            ok = ok & ~((pr >> np.arange(16)) & 1).astype(bool)
+        return ok, obj, prio
+
+    def _build_table(self) -> tuple[NDArray[np.bool_], Any, int]:
+        core = self._core
+        ok = np.zeros(16, bool)
+        obj = None
+        prio = -1
+        for line in range(5):
+            exc = self._exti._line_exc[line]
+            batch = core._batch[exc]
+            if batch is None or not core._enabled[exc] or core._handlers[exc] is None:
+                continue
+            if obj is None:
+                obj, prio = batch, core._prio[exc]
+            if batch is not obj or core._prio[exc] != prio or prio >= core._mask:
+                continue
+            ok[line] = True
+        return ok, obj, prio
+
+    def run(self, limit: int) -> bool:
+        """Serve the trigger edges before ``limit``; False if the scalar kernel must."""
+        exti = self._exti
+        ptr = exti._tptr
+        tcyc = exti._tcyc
+        if tcyc[ptr] < self._skip_until:
+            return False
+        i1 = int(np.searchsorted(tcyc, limit, "left"))
+        if i1 - ptr < self.min_edges:
+            return False
+        ok, obj, _prio = self._line_table()
+        if obj is None:
+            return False
+        r = tcyc[ptr:i1]
+        lines = exti._tline[ptr:i1]
+        bad = np.flatnonzero(~ok[lines])
+        if bad.size:
+            limit = int(r[bad[0]])
+            r = r[: bad[0]]
+            lines = lines[: bad[0]]
+            if r.size < self.min_edges:
+                return False
+        exc = self._line_exc[lines]
+        guess = self._guess[lines]
+        for _round in range(self.max_rounds):
+            sched = _schedule(r, exc, guess, limit)
+            m = sched.accepted
+            if m < self.min_edges:
+                self._skip_until = limit
+                return False
+            handled = np.flatnonzero(~sched.lost[:m])
+            order = handled[np.argsort(sched.start[handled], kind="stable")]
+            starts = sched.start[order]
+            irqs = exc[order] - 16
+            idr = self._gpio.idr_at(starts)
+            snapshot = obj.save()
+            costs = np.asarray(obj.run_batch(irqs, idr, starts), dtype=np.int64)
+            if costs.shape != starts.shape or (costs.size and costs.min() < 1):
+                raise HandlerError("batch handler returned bad costs: expected one >= 1 each")
+            if np.array_equal(costs, guess[order]):
+                self._commit(sched, r, lines, exc, guess, order, costs, m)
+                exti._tptr = ptr + m
+                exti.next_cycle = exti._tcyc_l[ptr + m] if ptr + m < len(exti._tcyc_l) else NEVER
+                return True
+            obj.restore(snapshot)
+            guess = guess.copy()
+            guess[order] = costs
+        self.fallbacks += 1
+        self._skip_until = int(r[-1]) + 1
+        return False
+
+    def _commit(
+        self,
+        sched: _Schedule,
+        r: NDArray[np.int64],
+        lines: NDArray[np.int64],
+        exc: NDArray[np.int64],
+        guess: NDArray[np.int64],
+        order: NDArray[np.int64],
+        costs: NDArray[np.int64],
+        m: int,
+    ) -> None:
+        core = self._core
+        exti = self._exti
+        lost = sched.lost[:m]
+        ex_inv = exc[order]
+        lat = sched.start[order] - r[order]
+        ovh = sched.ovh_in[order] + sched.ovh_out[order]
+        for e in np.unique(ex_inv).tolist():
+            sel = ex_inv == e
+            ls = lat[sel]
+            core.add_batch_stats(
+                e,
+                int(sel.sum()),
+                int(ls.sum()),
+                int(ls.min()),
+                int(ls.max()),
+                int(costs[sel].sum()),
+                int(ovh[sel].sum()),
+            )
+        core._busy_total += int(ovh.sum()) + int(costs.sum())
+        line_m = lines[:m]
+        req = np.bincount(line_m[~lost], minlength=16)
+        lst = np.bincount(line_m[lost], minlength=16)
+        for line in np.flatnonzero(req | lst).tolist():
+            exti.requests[line] += int(req[line])
+            exti.lost_edges[line] += int(lst[line])
+        core.events += m
+        # Remember each line's last cost as the next guess.
+        last = {}
+        for k, line in enumerate(lines[order].tolist()):
+            last[line] = k
+        for line, k in last.items():
+            self._guess[line] = costs[k]
+        self.edges += m
+        self.windows += 1
+        if core.trace is not None:
+            self._trace(sched, r, lines, exc, order, costs, m)
+
+    def _trace(
+        self,
+        sched: _Schedule,
+        r: NDArray[np.int64],
+        lines: NDArray[np.int64],
+        exc: NDArray[np.int64],
+        order: NDArray[np.int64],
+        costs: NDArray[np.int64],
+        m: int,
+    ) -> None:
+        """Trace records in the kernel's order: CPU transition first, then inputs."""
+        recs: list[tuple[int, int, int, tuple[int, int, int]]] = []
+        pend, lost_k = int(TraceKind.PEND), int(TraceKind.LOST)
+        start_k, end_k, sleep_k = int(TraceKind.START), int(TraceKind.END), int(TraceKind.SLEEP)
+        for i in range(m):
+            c = int(r[i])
+            if sched.lost[i]:
+                recs.append((c, 1, i, (c, lost_k, int(lines[i]))))
+            else:
+                recs.append((c, 1, i, (c, pend, int(exc[i]) - 16)))
+        for j, i in enumerate(order.tolist()):
+            s = int(sched.start[i])
+            irq = int(exc[i]) - 16
+            recs.append((s, 0, 0, (s, start_k, irq)))
+            recs.append((s + int(costs[j]), 0, 0, (s + int(costs[j]), end_k, irq)))
+        for f in sched.sleeps:
+            if f < NEVER:
+                recs.append((f, 0, 0, (f, sleep_k, 0)))
+        recs.sort(key=lambda x: (x[0], x[1], x[2]))
+        assert self._core.trace is not None
+        self._core.trace.extend(rec for *_k, rec in recs)
+
+
+class _Schedule:
+    """The exact schedule of a window of EXTI requests at one priority level."""
+
+    __slots__ = ("accepted", "lost", "ovh_in", "ovh_out", "sleeps", "start")
+
+    def __init__(self, n: int) -> None:
+        self.start = np.zeros(n, np.int64)
+        self.lost = np.zeros(n, bool)
+        self.ovh_in = np.zeros(n, np.int64)
+        self.ovh_out = np.zeros(n, np.int64)
+        self.sleeps: list[int] = []
+        self.accepted = 0
+
+
+def _schedule(
+    r: NDArray[np.int64], exc: NDArray[np.int64], cost: NDArray[np.int64], limit: int
+) -> _Schedule:
+    """Schedule requests ``r`` (non-decreasing) of exceptions ``exc`` with body ``cost``.
+
+    Only busy periods that end (CPU back to sleep) before ``limit`` are accepted.
+    """
+    n = r.size
+    s = _Schedule(n)
+    s.start[:] = r + ENTRY_CYCLES
+    s.ovh_in[:] = ENTRY_CYCLES
+    s.ovh_out[:] = EXIT_CYCLES
+    busy_end = r + _SOLO + cost
+    inter = np.flatnonzero(r[1:] < busy_end[:-1])
+    if inter.size == 0:
+        m = int(np.searchsorted(busy_end, limit, "left"))
+        s.accepted = m
+        s.sleeps = busy_end[:m].tolist()
+        return s
+    # Clusters: replay with the kernel's rules; edges outside clusters stay solo.
+    period_end = busy_end.copy()
+    free = 0
+    r_l = r.tolist()
+    exc_l = exc.tolist()
+    cost_l = cost.tolist()
+    for k in inter.tolist():
+        if k < free:
+            continue
+        j, f = _cluster(k, r_l, exc_l, cost_l, s)
+        period_end[k:j] = f
+        free = j
+    m = int(np.searchsorted(period_end, limit, "left"))
+    s.accepted = m
+    # One sleep per busy period; distinct busy periods end at distinct cycles.
+    s.sleeps = np.unique(period_end[:m]).tolist()
+    return s
+
+
+def _cluster(
+    k: int, r: list[int], exc: list[int], cost: list[int], s: _Schedule
+) -> tuple[int, int]:
+    """Replay one busy period from request ``k`` (CPU idle); returns (end index, sleep cycle)."""
+    idle, entry, body, exit_, decide = 0, 1, 2, 3, 4
+    n = len(r)
+    pend: dict[int, int] = {}
+    phase = idle
+    cpu_next = NEVER
+    target = -1
+    phase_start = 0
+    cur = -1
+    i = k
+    start = s.start
+    ovh_in = s.ovh_in
+    ovh_out = s.ovh_out
+    lost = s.lost
+    while True:
+        t_in = r[i] if i < n else NEVER
+        t = cpu_next if cpu_next <= t_in else t_in
+        # 1. the CPU transition of this cycle
+        if cpu_next == t:
+            if phase == entry:
+                j = pend.pop(target)
+                start[j] = t
+                ovh_in[j] = t - phase_start
+                ovh_out[j] = 0
+                cur = j
+                phase = body
+                cpu_next = t + cost[j]
+            elif phase == body:
+                phase = decide
+                cpu_next = NEVER
+            else:  # exit completes: back to sleep
+                ovh_out[cur] += t - phase_start
+                return i, t
+        # 2. the inputs of this cycle
+        while i < n and r[i] == t:
+            e = exc[i]
+            if e in pend:
+                lost[i] = True
+            else:
+                pend[e] = i
+            i += 1
+        # 3. the NVIC decision (one priority level: no preemption, no late arrival)
+        if phase == decide:
+            if pend:
+                target = min(pend)
+                phase = entry
+                cpu_next = t + TAIL_CHAIN_CYCLES
+            else:
+                phase = exit_
+                cpu_next = t + EXIT_CYCLES
+            phase_start = t
+        elif phase == idle:
+            target = min(pend)
+            phase = entry
+            cpu_next = t + ENTRY_CYCLES
+            phase_start = t
+        elif phase == exit_ and pend:
+            ovh_out[cur] += t - phase_start
+            target = min(pend)
+            phase = entry
+            cpu_next = t + TAIL_CHAIN_CYCLES
+            phase_start = t
