@@ -96,8 +96,17 @@ class CanTransport(Transport):
             raise LinkLostError(f"{self.url.text}: send failed: {err}") from err
 
     def _close_internal(self) -> None:
-        with contextlib.suppress(can.CanError, OSError, ValueError):
-            self._bus.shutdown()  # errors: the adapter is gone already
+        try:
+            with contextlib.suppress(can.CanError, OSError, ValueError):
+                self._bus.shutdown()  # errors: the adapter is gone already
+        finally:
+            # python-can's slcan (and other serial-based buses) write a close command in
+            # shutdown() before closing their port; when the adapter vanished that write fails
+            # and the port stays open. Close it ourselves.
+            port = getattr(self._bus, "serialPortOrig", None) or getattr(self._bus, "ser", None)
+            if port is not None:
+                with contextlib.suppress(Exception):
+                    port.close()
 
     def stats(self) -> dict[str, int]:
         return self._decoder.stats()

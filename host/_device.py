@@ -71,6 +71,8 @@ class Device:
     Opening connects, starts the reader thread and (unless ``handshake=False`` or the link is a
     replay) asks for the device's info, refusing a device of another major protocol version;
     it then reads the stream configuration so gaps and velocity/raw parts are judged right.
+    A replay (``file://``) starts playing when its first consumer attaches (``poses()``, a
+    callback or a tap), so nothing of the capture is missed.
 
     Example:
         >>> with Device("/dev/ttyUSB0") as dev:
@@ -141,6 +143,11 @@ class Device:
         self._ended = False
         self._closed = False
         self._stop = threading.Event()
+        # A live link is read at once; a replay starts when its first consumer attaches, so
+        # ``for pose in Device("file://...").poses()`` sees every pose of the capture.
+        self._started = threading.Event()
+        if self._transport.supports_commands:
+            self._started.set()
         self._thread = threading.Thread(
             target=self._run, name=f"opws-reader {self.url.text}", daemon=True
         )
@@ -209,6 +216,7 @@ class Device:
             elif self._failure is not None:
                 sub._put(self._failure)
             self._subs.append(sub)
+        self._started.set()
         return sub
 
     def __iter__(self) -> PoseSubscription[Pose]:
@@ -237,6 +245,7 @@ class Device:
     def add_callback(self, callback: PoseCallback) -> None:
         """Call ``callback(pose)`` in the reader thread for every pose (keep it short)."""
         self._callbacks.append(callback)
+        self._started.set()
 
     def remove_callback(self, callback: PoseCallback) -> None:
         if callback in self._callbacks:
@@ -254,6 +263,7 @@ class Device:
         """See every received chunk before decoding: ``bytes`` (serial) or ``can.Message``."""
         self._taps.append(tap)
         self._transport.add_tap(tap)
+        self._started.set()
 
     def remove_tap(self, tap: Tap) -> None:
         if tap in self._taps:
@@ -545,6 +555,9 @@ class Device:
     # ---- reader thread ----------------------------------------------------------------------
 
     def _run(self) -> None:
+        while not self._started.wait(Transport.POLL_S):
+            if self._stop.is_set():
+                return
         while not self._stop.is_set():
             wait = Transport.POLL_S
             deadline = self._assembler.deadline

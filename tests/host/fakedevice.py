@@ -390,6 +390,7 @@ class FakeDevice:
         self._stop = threading.Event()
         self._vanished = False
         self._held: list[Any] = []
+        self._actions: deque[tuple[str, threading.Event]] = deque()
         self._replies: deque[tuple[float, bytes]] = deque()
         self._boot(time.monotonic())
         self._thread = threading.Thread(target=self._run, name="fake-device", daemon=True)
@@ -408,15 +409,18 @@ class FakeDevice:
 
     def vanish(self) -> None:
         """Unplug: the port disappears (the board keeps running and counting poses)."""
-        with self._lock:
-            self._vanished = True
-            self.link.vanish()
+        self._do("vanish")
 
     def restore(self) -> None:
         """Plug back in at the same URL."""
-        with self._lock:
-            self.link.restore()
-            self._vanished = False
+        self._do("restore")
+
+    def _do(self, action: str) -> None:
+        """Have the board's own thread act on its port (never under a read in progress)."""
+        done = threading.Event()
+        self._actions.append((action, done))
+        if not done.wait(5.0):
+            raise RuntimeError(f"fake device did not {action}")
 
     def next_seq(self) -> int:
         """pose_seq of the next step."""
@@ -636,6 +640,15 @@ class FakeDevice:
     def _run(self) -> None:
         tunnel_rx = CAN_BY_NAME["tunnel_to_device"].can_id(self.base)
         while not self._stop.is_set():
+            while self._actions:
+                action, done = self._actions.popleft()
+                if action == "vanish":
+                    self._vanished = True
+                    self.link.vanish()
+                else:
+                    self.link.restore()
+                    self._vanished = False
+                done.set()
             with self._lock:
                 link = self.link
                 vanished = self._vanished
