@@ -1,0 +1,175 @@
+"""The positioning firmware's MCU-independent core, in bit-exact integer arithmetic.
+
+Everything here is what the C firmware computes, written so it ports line by line: pure
+functions and small state objects that an interrupt handler calls, each returning (or
+declaring, in :mod:`~firmware_model.firmware.costs`) its Cortex-M4 cycle cost per path. No
+float, no ``math`` in the firmware paths; every Q format and rounding rule is in one module
+(``Q_FORMATS``, ``ROUNDING``; docs/fixed_point.md explains them and the error budget).
+
+Handler-facing pieces (each method returns its cycle cost):
+
+- :class:`QuadratureDecoder` (EXTI x4 state machine) and :class:`TimerUnwrapper` (16-bit timer);
+- :class:`GyroReceiver`: KVH "Format A" frames, byte- or chunk-fed, CRC-32/MPEG-2, resync,
+  sequence/status/value checks; accepted yaw deltas go to a sink;
+- :class:`FixedOdometry`: the ΔT step (counts + gyro -> pose, velocity, raw totals).
+
+Main-loop pieces: :class:`OdometryConfig` / :func:`derive` (configuration -> integer constants),
+the flash record (:func:`encode_slot`, :func:`load`, :func:`plan_save`), the stream message
+fields (:func:`pose_fields`, :func:`velocity_fields`, :func:`raw_fields`).
+
+Verification: :class:`ReferenceOdometry` (float64, same algorithm), :func:`make_run` /
+:func:`compare` (synthetic inputs, fixed-versus-float), and the golden vectors
+(:func:`generate_vectors`, :func:`check_vectors`, ``opws vectors``).
+
+Example:
+    >>> core = FixedOdometry(OdometryConfig.from_raw({"bias_time_ms": 0}))
+    >>> core.add_gyro_word(0x3A83126F)  # a float32 yaw delta of 1e-3 rad
+    >>> core.step(120, -40)             # counters latched at the end of the step
+    >>> core.pose_raw()                 # (x_um, y_um, heading_ba32)
+"""
+
+from __future__ import annotations
+
+from firmware_model.firmware import _costs as costs
+from firmware_model.firmware._config import METHODS, Derived, OdometryConfig, derive, wheel_constant
+from firmware_model.firmware._crc import crc32_mpeg2, crc32_mpeg2_update
+from firmware_model.firmware._encoder import (
+    ILLEGAL,
+    QUAD_TABLE,
+    QuadratureDecoder,
+    TimerUnwrapper,
+    quad_step,
+    unwrap16,
+)
+from firmware_model.firmware._errors import (
+    FirmwareError,
+    FixedPointOverflowError,
+    VectorFormatError,
+    VectorMismatchError,
+)
+from firmware_model.firmware._flashcfg import (
+    SLOT_SIZE,
+    Loaded,
+    SavePlan,
+    SlotRecord,
+    decode_slot,
+    encode_slot,
+    load,
+    plan_save,
+)
+from firmware_model.firmware._gyro import (
+    FRAME_SIZE,
+    HEADER,
+    FrameFault,
+    GyroCounters,
+    GyroFrame,
+    GyroReceiver,
+    decode_frame,
+    encode_frame,
+)
+from firmware_model.firmware._messages import pose_fields, raw_fields, velocity_fields
+from firmware_model.firmware._odometry import (
+    MAX_COUNTS_PER_STEP,
+    BiasState,
+    BiasStatus,
+    FixedOdometry,
+    InternalState,
+    PoseRaw,
+    RawTotals,
+    VelocityRaw,
+)
+from firmware_model.firmware._qformat import (
+    Q_FORMATS,
+    ROUNDING,
+    QFormat,
+    ba32_to_ba64,
+    ba64_to_ba32,
+    constants,
+    f32_to_ba64,
+    q24_to_um,
+)
+from firmware_model.firmware._reference import ReferenceOdometry
+from firmware_model.firmware._synth import (
+    Comparison,
+    Motion,
+    Run,
+    Sensors,
+    compare,
+    make_run,
+    pose_si,
+)
+from firmware_model.firmware._trig import SIN_TABLE_Q62, sin_cos_q62
+from firmware_model.firmware._vectors import check as check_vectors
+from firmware_model.firmware._vectors import generate as generate_vectors
+from firmware_model.firmware._vectors import read as read_vectors
+from firmware_model.firmware._vectors import write as write_vectors
+
+__all__ = [
+    "FRAME_SIZE",
+    "HEADER",
+    "ILLEGAL",
+    "MAX_COUNTS_PER_STEP",
+    "METHODS",
+    "QUAD_TABLE",
+    "Q_FORMATS",
+    "ROUNDING",
+    "SIN_TABLE_Q62",
+    "SLOT_SIZE",
+    "BiasState",
+    "BiasStatus",
+    "Comparison",
+    "Derived",
+    "FirmwareError",
+    "FixedOdometry",
+    "FixedPointOverflowError",
+    "FrameFault",
+    "GyroCounters",
+    "GyroFrame",
+    "GyroReceiver",
+    "InternalState",
+    "Loaded",
+    "Motion",
+    "OdometryConfig",
+    "PoseRaw",
+    "QFormat",
+    "QuadratureDecoder",
+    "RawTotals",
+    "ReferenceOdometry",
+    "Run",
+    "SavePlan",
+    "Sensors",
+    "SlotRecord",
+    "TimerUnwrapper",
+    "VectorFormatError",
+    "VectorMismatchError",
+    "VelocityRaw",
+    "ba32_to_ba64",
+    "ba64_to_ba32",
+    "check_vectors",
+    "compare",
+    "constants",
+    "costs",
+    "crc32_mpeg2",
+    "crc32_mpeg2_update",
+    "decode_frame",
+    "decode_slot",
+    "derive",
+    "encode_frame",
+    "encode_slot",
+    "f32_to_ba64",
+    "generate_vectors",
+    "load",
+    "make_run",
+    "plan_save",
+    "pose_fields",
+    "pose_si",
+    "q24_to_um",
+    "quad_step",
+    "raw_fields",
+    "read_vectors",
+    "sin_cos_q62",
+    "unwrap16",
+    "velocity_fields",
+    "wheel_constant",
+    "write_vectors",
+]

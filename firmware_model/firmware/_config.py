@@ -1,0 +1,197 @@
+"""The configuration as raw int32 parameters, and the fixed-point constants derived from it.
+
+Parameters, units and ranges are those of :data:`protocol.catalogue.PARAMS`; this module never
+redefines them. :func:`derive` turns a configuration into the integer constants the step uses
+(integer-only; it runs in the main loop when the configuration changes, never in a handler, and
+uses 64x64->128 products and uint64 divisions, see docs/fixed_point.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from firmware_model.firmware._intmath import (
+    MASK64,
+    mul32x64,
+    mul64,
+    shr_round,
+    udiv_round,
+)
+from firmware_model.firmware._qformat import (
+    BA64_PER_FRAD_Q50,
+    BA64_PER_URAD_Q20,
+    ONE_Q62,
+    PI_Q61,
+)
+from firmware_model.firmware._trig import sin_cos_q62
+from protocol.catalogue import PARAMS, PARAMS_BY_NAME, param
+from protocol.errors import ConfigError
+
+#: Integration methods by the raw value of the ``integration`` parameter.
+METHODS = ("euler", "midpoint", "exact")
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    """A complete, validated configuration: every parameter of PARAMS as its raw int32.
+
+    Build it with :meth:`from_raw`; missing parameters take their defaults.
+
+    Attributes:
+        values: raw value by parameter name, in PARAMS order.
+    """
+
+    values: Mapping[str, int]
+
+    @classmethod
+    def from_raw(
+        cls, values: Mapping[str, int] | Mapping[int, int] | None = None
+    ) -> OdometryConfig:
+        """Defaults overridden by ``values`` (raw ints keyed by parameter name or id).
+
+        Raises:
+            ConfigError: an unknown parameter or a value outside its range (names both).
+        """
+        merged = {p.name: p.default for p in PARAMS}
+        items: list[tuple[str | int, int]] = list((values or {}).items())
+        for key, raw in items:
+            p = param(key)
+            if isinstance(raw, bool) or not isinstance(raw, int) or not p.check_raw(raw):
+                raise ConfigError(f"{p.name}: expected {p.range_text()}, got raw {raw!r}")
+            merged[p.name] = raw
+        return cls(merged)
+
+    def raw(self, name: str) -> int:
+        """Raw value of parameter ``name``."""
+        if name not in PARAMS_BY_NAME:
+            raise ConfigError(f"unknown parameter {name!r}")
+        return self.values[name]
+
+    def replace(self, **raw: int) -> OdometryConfig:
+        """A copy with some raw values changed (validated)."""
+        return OdometryConfig.from_raw({**self.values, **raw})
+
+    def by_id(self) -> dict[int, int]:
+        """Raw values keyed by parameter id (the flash record's form)."""
+        return {p.id: self.values[p.name] for p in PARAMS}
+
+
+@dataclass(frozen=True)
+class Derived:
+    """Integer constants of the step, derived from one configuration.
+
+    Attributes:
+        step_us: ΔT, us.
+        method: 0 euler, 1 midpoint, 2 exact.
+        centre: the reported point is the robot centre.
+        dir_x, dir_y: encoder directions (+1/-1).
+        wheel_x_mant, wheel_x_shift: X travel per count = mant / 2^shift in STEP_Q32 units
+            (``mul32x64(counts, mant, shift)`` is the travel in 2^-32 um).
+        wheel_y_mant, wheel_y_shift: the same for Y.
+        sec_alpha_q62, tan_alpha_q62: 1/cos(alpha), tan(alpha) in Q62.
+        lever_x_um, lever_y_um: x_wheel_offset_m, y_wheel_offset_m in um.
+        centre_x_um, centre_y_um: robot centre from the odometer origin, body frame, um.
+        gyro_scale_q30: gyro_scale (Q2.30).
+        bias_step_ba64: configured bias per step (BA64), from gyro_bias_radps.
+        bias_steps: steps of start-up bias estimation (0: none, use bias_step_ba64).
+        timeout_steps: steps without a gyro frame after which GYRO_TIMEOUT is set.
+        inv_step_q32: 1e6 / step_us in Q32 (POS_Q24 per step -> um/s with shift 56).
+        omega_q20: pi * 1e12 / step_us in Q20 (BA64 per step -> urad/s with shift 83).
+        bias_out_q10: pi * 1e15 / step_us in Q10 (BA64 per step -> nrad/s with shift 73).
+    """
+
+    step_us: int
+    method: int
+    centre: bool
+    dir_x: int
+    dir_y: int
+    wheel_x_mant: int
+    wheel_x_shift: int
+    wheel_y_mant: int
+    wheel_y_shift: int
+    sec_alpha_q62: int
+    tan_alpha_q62: int
+    lever_x_um: int
+    lever_y_um: int
+    centre_x_um: int
+    centre_y_um: int
+    gyro_scale_q30: int
+    bias_step_ba64: int
+    bias_steps: int
+    timeout_steps: int
+    inv_step_q32: int
+    omega_q20: int
+    bias_out_q10: int
+
+    def as_dict(self) -> dict[str, int]:
+        """Every constant by name (bools as 0/1), for the vector file."""
+        return {k: int(v) for k, v in self.__dict__.items()}
+
+
+def wheel_constant(diameter_um: int, k_q30: int, counts_per_rev: int) -> tuple[int, int]:
+    """Travel per count pi * D * k / cpr as (mantissa, shift) in STEP_Q32 units.
+
+    Integer-only: a 64x64->128 product pi*D*k normalised to 62 bits, a two-stage uint64
+    long division by the count (quotient and remainder), and a final normalisation of the
+    mantissa to [2^61, 2^62]. Relative error below 2^-60.
+
+    Returns:
+        ``(mant, shift)`` with travel_q32 = round(counts * mant / 2^shift).
+    """
+    dk = diameter_um * k_q30  # <= 2e5 * 1.61e9 < 2^49
+    full = PI_Q61 * dk  # 128-bit product: pi * D * k * 2^61
+    r = full.bit_length() - 62
+    p = shr_round(full, r)  # pi * D * k = p * 2^(r - 61), p <= 2^62
+    q_hi, rem = divmod(p, counts_per_rev)
+    q_lo = udiv_round(rem << 32, counts_per_rev)
+    q = (q_hi << 32) + q_lo  # p * 2^32 / cpr, < 2^94
+    t = q.bit_length() - 62
+    mant = shr_round(q, t)
+    # travel per count in um: mant * 2^(t + r - 61 - 30 - 32); in 2^-32 um: shift below
+    shift = 91 - r - t
+    return mant, shift
+
+
+def _sec_tan(alpha_urad: int) -> tuple[int, int]:
+    """(1/cos(alpha), tan(alpha)) in Q62 by Newton's reciprocal (no division)."""
+    alpha_ba = mul32x64(alpha_urad, BA64_PER_URAD_Q20, 20)
+    s, c = sin_cos_q62(alpha_ba & MASK64)
+    y = ONE_Q62
+    for _ in range(5):  # |1 - c| <= 0.005: error 0.005 -> 2.5e-5 -> 6e-10 -> 4e-19 -> LSB
+        y += mul64(y, ONE_Q62 - mul64(c, y, 62), 62)
+    return y, mul64(s, y, 62)
+
+
+def derive(config: OdometryConfig) -> Derived:
+    """The integer constants of the step for ``config`` (main-loop code, integer-only)."""
+    v = config.values
+    step_us = v["step_us"]
+    wx = wheel_constant(v["wheel_diameter_x_m"], v["k_x"], v["counts_per_rev_x"])
+    wy = wheel_constant(v["wheel_diameter_y_m"], v["k_y"], v["counts_per_rev_y"])
+    sec, tan = _sec_tan(v["alpha_rad"])
+    bias_time_us = v["bias_time_ms"] * 1000
+    return Derived(
+        step_us=step_us,
+        method=v["integration"],
+        centre=v["pose_point"] == 1,
+        dir_x=v["dir_x"],
+        dir_y=v["dir_y"],
+        wheel_x_mant=wx[0],
+        wheel_x_shift=wx[1],
+        wheel_y_mant=wy[0],
+        wheel_y_shift=wy[1],
+        sec_alpha_q62=sec,
+        tan_alpha_q62=tan,
+        lever_x_um=v["x_wheel_offset_m"],
+        lever_y_um=v["y_wheel_offset_m"],
+        centre_x_um=v["centre_x_m"],
+        centre_y_um=v["centre_y_m"],
+        gyro_scale_q30=v["gyro_scale"],
+        bias_step_ba64=mul64(v["gyro_bias_radps"] * step_us, BA64_PER_FRAD_Q50, 50),
+        bias_steps=(bias_time_us + step_us - 1) // step_us,
+        timeout_steps=(v["gyro_timeout_ms"] * 1000 + step_us - 1) // step_us,
+        inv_step_q32=udiv_round(10**6 << 32, step_us),
+        omega_q20=udiv_round(mul64(PI_Q61, 10**12, 41), step_us),
+        bias_out_q10=udiv_round(mul64(PI_Q61, 10**15, 51), step_us),
+    )

@@ -1,0 +1,340 @@
+"""Gyro input: KVH DSP-1760-style "Format A" frames, fed per byte (RXNE) or per chunk (DMA+IDLE).
+
+Frame (36 bytes, big-endian; reference/kvh-format-a-frame.json)::
+
+    offset size field
+    0      4    header FE 81 FF 55
+    4      12   gyro x, y, z: float32 delta angles, rad
+    16     12   accel x, y, z: float32, g
+    28     1    status: bit0..2 gyro x/y/z valid, bit4..6 accel x/y/z valid, bits 3 and 7 zero
+    29     1    sequence 0..127
+    30     2    temperature, int16, degC
+    32     4    CRC-32/MPEG-2 over bytes 0..31
+
+Parsing: hunt for the header; collect 36 bytes, the CRC register updated per byte; at the
+36th byte check the CRC. A CRC failure is a false start: the hunt restarts one byte after the
+false header, over the bytes already received, so a good frame inside is never skipped. A
+CRC-valid frame is then refused (counted, never integrated) when: status bit 3 or 7 or sequence
+bit 7 is set (``FORMAT``); any of the six floats is NaN or Inf, or the yaw delta is 1/8 turn or
+more (``VALUE``); the yaw gyro's valid bit is clear (``STATUS``, and ``status_fault`` is set
+until a frame with the bit set arrives); its sequence equals the previous one (``STUCK``).
+A sequence that advances by more than one is a gap: counted (``seq_gaps``, ``frames_missed``)
+and latched, but the frame itself is good and accepted.
+
+The yaw axis is the gyro's z axis (mounted up, CCW positive) unless configured otherwise.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+from firmware_model.firmware import _costs
+from firmware_model.firmware._crc import INIT, TABLE, crc32_mpeg2
+from firmware_model.firmware._qformat import f32_to_ba64
+from protocol.catalogue import StatusFlag
+
+HEADER = b"\xfe\x81\xff\x55"
+FRAME_SIZE = 36
+CRC_SPAN = 32
+_CRC_AFTER_HEADER = crc32_mpeg2(HEADER, INIT)
+
+#: A sink takes an accepted yaw delta (signed BA64) and returns the cycles it took.
+Sink = Callable[[int], int]
+
+
+class FrameFault(enum.IntEnum):
+    """Why a frame was refused."""
+
+    CRC = 1  #: CRC mismatch: a false start, resynchronised
+    FORMAT = 2  #: CRC-valid, but status bit 3/7 or sequence bit 7 set
+    VALUE = 3  #: a float is NaN/Inf, or the yaw delta is 1/8 turn or more
+    STATUS = 4  #: the yaw gyro's valid bit is clear
+    STUCK = 5  #: same sequence number as the previous frame
+
+
+@dataclass(frozen=True)
+class GyroFrame:
+    """The fields of one frame, as integers (float32 fields as their uint32 bit patterns).
+
+    Attributes:
+        gyro_words: x, y, z delta angles, float32 bit patterns (rad).
+        accel_words: x, y, z accelerations, float32 bit patterns (g).
+        status: status byte.
+        sequence: sequence byte (0..127 in a valid frame).
+        temperature_c: temperature, degC (int16).
+    """
+
+    gyro_words: tuple[int, int, int]
+    accel_words: tuple[int, int, int]
+    status: int
+    sequence: int
+    temperature_c: int
+
+    def gyro_valid(self, axis: int) -> bool:
+        """The status bit of gyro ``axis`` (0 x, 1 y, 2 z)."""
+        return bool(self.status >> axis & 1)
+
+
+def _word(buf: bytes | bytearray, at: int) -> int:
+    return buf[at] << 24 | buf[at + 1] << 16 | buf[at + 2] << 8 | buf[at + 3]
+
+
+def decode_frame(frame: bytes | bytearray) -> GyroFrame:
+    """The fields of a 36-byte frame (no checks beyond the length).
+
+    Raises:
+        ValueError: ``frame`` is not 36 bytes.
+    """
+    if len(frame) != FRAME_SIZE:
+        raise ValueError(f"gyro frame: expected {FRAME_SIZE} bytes, got {len(frame)}")
+    temp = frame[30] << 8 | frame[31]
+    return GyroFrame(
+        (_word(frame, 4), _word(frame, 8), _word(frame, 12)),
+        (_word(frame, 16), _word(frame, 20), _word(frame, 24)),
+        frame[28],
+        frame[29],
+        temp - 0x10000 if temp & 0x8000 else temp,
+    )
+
+
+def encode_frame(frame: GyroFrame) -> bytes:
+    """The 36 bytes of a frame, CRC included (for tests, vectors and simulated gyros).
+
+    Raises:
+        ValueError: a field does not fit its byte width.
+    """
+    words = (*frame.gyro_words, *frame.accel_words)
+    if not all(0 <= w <= 0xFFFFFFFF for w in words):
+        raise ValueError("gyro frame: float words must be uint32 bit patterns")
+    if not (0 <= frame.status <= 255 and 0 <= frame.sequence <= 255):
+        raise ValueError("gyro frame: status and sequence must be bytes")
+    if not -32768 <= frame.temperature_c <= 32767:
+        raise ValueError(f"gyro frame: temperature {frame.temperature_c} does not fit int16")
+    body = bytearray(HEADER)
+    for w in words:
+        body += w.to_bytes(4, "big")
+    body += bytes((frame.status, frame.sequence))
+    body += (frame.temperature_c & 0xFFFF).to_bytes(2, "big")
+    return bytes(body) + crc32_mpeg2(body).to_bytes(4, "big")
+
+
+@dataclass
+class GyroCounters:
+    """Counters of a gyro receiver (all since construction).
+
+    Attributes:
+        frames_ok: frames accepted and handed to the sink.
+        frames_bad: frames refused for any reason (sum of the five below).
+        crc_errors, format_errors, value_errors, status_errors, stuck: per reason.
+        seq_gaps: accepted frames whose sequence skipped (events).
+        frames_missed: frames missing according to the sequence (sum of the gaps).
+        bytes_discarded: bytes that belonged to no accepted or refused frame.
+    """
+
+    frames_ok: int = 0
+    frames_bad: int = 0
+    crc_errors: int = 0
+    format_errors: int = 0
+    value_errors: int = 0
+    status_errors: int = 0
+    stuck: int = 0
+    seq_gaps: int = 0
+    frames_missed: int = 0
+    bytes_discarded: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+class GyroReceiver:
+    """Byte- or chunk-fed frame parser with resynchronisation, checks and counted losses.
+
+    Args:
+        sink: called with each accepted yaw delta (signed BA64); returns its cycle cost. The
+            device passes ``FixedOdometry.add_gyro_delta``.
+        yaw_axis: gyro axis used as yaw (0 x, 1 y, 2 z).
+
+    Attributes:
+        counters: :class:`GyroCounters`.
+        last_frame: the last CRC-valid frame (accepted or refused), or ``None``.
+        status_fault: the last CRC-valid frame had the yaw gyro's valid bit clear.
+        bad_latched: a frame was refused since :meth:`clear_latched`.
+        gap_latched: a sequence gap was seen since :meth:`clear_latched`.
+    """
+
+    def __init__(self, sink: Sink | None = None, yaw_axis: int = 2) -> None:
+        if yaw_axis not in (0, 1, 2):
+            raise ValueError(f"yaw_axis must be 0, 1 or 2, got {yaw_axis!r}")
+        self._sink = sink
+        self._yaw_at = 4 + 4 * yaw_axis
+        self._yaw_bit = 1 << yaw_axis
+        self._buf = bytearray(FRAME_SIZE)
+        self._n = 0
+        self._crc = INIT
+        self._last_seq: int | None = None
+        self._hunted = 0
+        self.counters = GyroCounters()
+        self.last_frame: GyroFrame | None = None
+        self.status_fault = False
+        self.bad_latched = False
+        self.gap_latched = False
+
+    @property
+    def buffered(self) -> int:
+        """Bytes of a possible frame held, waiting for the rest."""
+        return self._n
+
+    def clear_latched(self) -> None:
+        """Clear the latched flags (after a pose carrying them was queued)."""
+        self.bad_latched = False
+        self.gap_latched = False
+
+    def flags(self) -> int:
+        """The status-word flags this receiver owns: GYRO_FRAME_BAD and GYRO_SEQ_GAP (latched),
+        GYRO_STATUS (the last CRC-valid frame's yaw gyro was not valid)."""
+        bits = 0
+        if self.bad_latched:
+            bits |= StatusFlag.GYRO_FRAME_BAD
+        if self.gap_latched:
+            bits |= StatusFlag.GYRO_SEQ_GAP
+        if self.status_fault:
+            bits |= StatusFlag.GYRO_STATUS
+        return int(bits)
+
+    # ---- the two feeding paths -------------------------------------------------------------
+
+    def feed_byte(self, byte: int) -> int:
+        """RXNE handler path: take one received byte; return the cycles this took."""
+        hunted = self._hunted
+        extra = self._consume(byte & 0xFF)
+        base = _costs.RX_HUNT.cycles if self._hunted != hunted else _costs.RX_COLLECT.cycles
+        return base + extra
+
+    def feed_chunk(self, data: bytes | bytearray | memoryview) -> int:
+        """DMA + IDLE-line handler path: take a received chunk; return the cycles this took.
+
+        Gives exactly the frames, counters and flags that feeding the bytes one by one gives.
+        """
+        hunted = self._hunted
+        extra = 0
+        consume = self._consume
+        for byte in bytes(data):
+            extra += consume(byte)
+        n_hunt = self._hunted - hunted
+        return (
+            _costs.CHUNK_BASE.cycles
+            + n_hunt * _costs.CHUNK_HUNT.cycles
+            + (len(data) - n_hunt) * _costs.CHUNK_COLLECT.cycles
+            + extra
+        )
+
+    # ---- the state machine -----------------------------------------------------------------
+
+    def _consume(self, byte: int) -> int:
+        """Advance the parser by one byte; return the frame-level cycles beyond the byte path."""
+        n = self._n
+        buf = self._buf
+        if n < 4:
+            self._hunted += 1
+            if byte == HEADER[n]:
+                buf[n] = byte
+                n += 1
+                self._n = n
+                if n == 4:
+                    self._crc = _CRC_AFTER_HEADER
+            else:
+                restart = byte == HEADER[0]
+                self.counters.bytes_discarded += n + (0 if restart else 1)
+                if restart:
+                    buf[0] = byte
+                self._n = 1 if restart else 0
+            return 0
+        buf[n] = byte
+        if n < CRC_SPAN:
+            crc = self._crc
+            self._crc = ((crc << 8) & 0xFFFFFFFF) ^ TABLE[((crc >> 24) ^ byte) & 0xFF]
+        n += 1
+        if n < FRAME_SIZE:
+            self._n = n
+            return 0
+        return _costs.FRAME_CHECK.cycles + self._complete()
+
+    def _complete(self) -> int:
+        buf = self._buf
+        counters = self.counters
+        if _word(buf, 32) != self._crc:
+            counters.crc_errors += 1
+            return self._refuse(FrameFault.CRC) + self._resync()
+        self._n = 0
+        status, seq = buf[28], buf[29]
+        if status & 0x88 or seq & 0x80:
+            self.last_frame = decode_frame(buf)
+            counters.format_errors += 1
+            return self._refuse(FrameFault.FORMAT)
+        frame = decode_frame(buf)
+        self.last_frame = frame
+        if any((w >> 23) & 0xFF == 0xFF for w in (*frame.gyro_words, *frame.accel_words)):
+            self._advance_seq(seq)
+            counters.value_errors += 1
+            return self._refuse(FrameFault.VALUE)
+        self.status_fault = not status & self._yaw_bit
+        if self.status_fault:
+            self._advance_seq(seq)
+            counters.status_errors += 1
+            return self._refuse(FrameFault.STATUS)
+        if seq == self._last_seq:
+            counters.stuck += 1
+            return self._refuse(FrameFault.STUCK)
+        delta = f32_to_ba64(_word(buf, self._yaw_at))
+        self._advance_seq(seq)
+        if delta is None:
+            counters.value_errors += 1
+            return self._refuse(FrameFault.VALUE)
+        counters.frames_ok += 1
+        cycles = _costs.FRAME_ACCEPT.cycles
+        if self._sink is not None:
+            cycles += self._sink(delta)
+        return cycles
+
+    def _advance_seq(self, seq: int) -> None:
+        last = self._last_seq
+        if last is not None:
+            step = (seq - last) & 0x7F
+            if step != 1 and step != 0:
+                self.counters.seq_gaps += 1
+                self.counters.frames_missed += step - 1
+                self.gap_latched = True
+        self._last_seq = seq
+
+    def _refuse(self, fault: FrameFault) -> int:
+        del fault  # the per-reason counter was incremented by the caller
+        self.counters.frames_bad += 1
+        self.bad_latched = True
+        return _costs.FRAME_REFUSE.cycles
+
+    def _resync(self) -> int:
+        """Hunt again from one byte after the false header, over the buffered bytes."""
+        buf = self._buf
+        start = FRAME_SIZE
+        for j in range(1, FRAME_SIZE):
+            k = min(4, FRAME_SIZE - j)
+            if buf[j : j + k] == HEADER[:k]:
+                start = j
+                break
+        kept = FRAME_SIZE - start
+        self.counters.bytes_discarded += start
+        buf[0:kept] = buf[start:FRAME_SIZE]
+        self._n = kept
+        crc_bytes = 0
+        if kept >= 4:
+            crc_bytes = min(kept, CRC_SPAN) - 4
+            self._crc = crc32_mpeg2(buf[4 : 4 + crc_bytes], _CRC_AFTER_HEADER)
+        scanned = start - 1 if kept else FRAME_SIZE - 1
+        return (
+            _costs.RESYNC_BASE.cycles
+            + scanned * _costs.RESYNC_PER_SCANNED.cycles
+            + kept * _costs.RESYNC_PER_KEPT.cycles
+            + crc_bytes * _costs.RX_CRC_PER_BYTE.cycles
+        )

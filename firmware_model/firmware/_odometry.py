@@ -1,0 +1,448 @@
+"""The dead-reckoning step in fixed point: the firmware's odometry core.
+
+One step (every ΔT, in the timer handler) takes the two encoder counters latched at the same
+instant and the sum of the gyro deltas accepted since the previous step, and computes:
+
+1. counts -> wheel travel ``d = n * pi * D * k / cpr`` (STEP_Q32);
+2. the gyro's rotation ``phi = gyro_scale * (sum - bias)`` (BA64) and in radians (RAD_Q62);
+3. the odometer origin's body-frame travel ``s`` from the two readings, inverting exactly
+   ``d_x = s_x - l_x phi`` and ``d_y = -sin(a) s_x + cos(a) s_y + l_y phi``:
+   ``s_x = d_x + l_x phi``, ``s_y = (d_y - l_y phi) / cos(a) + tan(a) s_x``
+   (l_x: x_wheel_offset_m, + on the +Y side; l_y: y_wheel_offset_m, + on the +X side);
+4. the field-frame displacement ``R(theta0) s`` (euler), ``R(theta0 + phi/2) s`` (midpoint) or
+   ``R(theta0 + phi/2) sinc(phi/2) s`` (exact: the SE(2) arc of a constant twist);
+5. the heading ``theta1 = theta0 + phi`` (BA64, wraps), its sin/cos (kept for the next step);
+6. the reported point: the odometer origin, or the robot centre ``p_R + R(theta1) c``;
+7. velocities of the reported point from the unwrapped difference over the step (field frame),
+   and ``omega = phi / ΔT`` (the unwrapped heading change: wrap never leaks into it).
+
+Every handler-facing method returns its Cortex-M4 cycle cost (``_costs``).
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+from firmware_model.firmware import _costs
+from firmware_model.firmware._config import Derived, OdometryConfig, derive
+from firmware_model.firmware._errors import FixedPointOverflowError
+from firmware_model.firmware._intmath import (
+    INT32_MAX,
+    INT32_MIN,
+    INT64_MAX,
+    INT64_MIN,
+    MASK64,
+    check_i64,
+    mac32x64,
+    mac64,
+    mul32x64,
+    mul64,
+    sat_i32,
+    sdiv_round,
+    wrap_i32,
+)
+from firmware_model.firmware._qformat import (
+    INV6_Q62,
+    INV120_Q62,
+    INV5040_Q62,
+    INV362880_Q62,
+    ONE_Q62,
+    PI_Q61,
+    ba32_to_ba64,
+    ba64_to_ba32,
+    f32_to_ba64,
+    q24_to_um,
+    um_to_q24,
+)
+from firmware_model.firmware._trig import sin_cos_q62
+from protocol.catalogue import StatusFlag
+
+#: A count change above this in one step is a fault (ENC_*_FAULT), not motion: 32767 counts
+#: in one ΔT is beyond any EXTI rate and is the limit of the 16-bit timer unwrap.
+MAX_COUNTS_PER_STEP = 32767
+#: Net counts on either axis during bias estimation that restart it (the robot moved).
+BIAS_MOTION_COUNTS = 8
+#: The gyro sum pending for one step is kept below a quarter turn; deltas beyond are refused.
+MAX_PENDING_BA64 = 1 << 62
+
+
+class BiasState(enum.IntEnum):
+    """Where the gyro bias comes from (visible to the host)."""
+
+    CONFIGURED = 0  #: bias_time_ms is 0: gyro_bias_radps is used
+    ESTIMATING = 1  #: averaging the still gyro over bias_time_ms; the pose is held
+    ESTIMATED = 2  #: the start-up estimate is in use
+
+
+class PoseRaw(NamedTuple):
+    """The ``pose`` message's pose fields as raw integers."""
+
+    x_um: int
+    y_um: int
+    heading_ba32: int
+
+
+class VelocityRaw(NamedTuple):
+    """The ``velocity`` message's fields as raw integers (field frame)."""
+
+    vx_umps: int
+    vy_umps: int
+    omega_uradps: int
+
+
+class RawTotals(NamedTuple):
+    """The ``raw`` message's sensor totals (counters direction applied, gyro sum BA32)."""
+
+    count_x: int
+    count_y: int
+    gyro_sum_ba32: int
+
+
+class InternalState(NamedTuple):
+    """Full-precision state: reported point and odometer origin (POS_Q24), heading (BA64)."""
+
+    x_q24: int
+    y_q24: int
+    heading_ba64: int
+    origin_x_q24: int
+    origin_y_q24: int
+
+
+class BiasStatus(NamedTuple):
+    """The bias estimator as the host sees it.
+
+    Attributes:
+        state: :class:`BiasState`.
+        steps_done: steps averaged so far (ESTIMATING), else the total used.
+        steps_total: steps of a full estimation (0 when CONFIGURED).
+        restarts: estimations restarted because the encoders moved.
+        bias_nradps: bias in use, 1e-9 rad/s (the unit of gyro_bias_radps), saturated int32.
+    """
+
+    state: BiasState
+    steps_done: int
+    steps_total: int
+    restarts: int
+    bias_nradps: int
+
+
+class FixedOdometry:
+    """The fixed-point odometry core: feed counters and gyro deltas, get raw and SI pose.
+
+    Pure and MCU-free: no clock, no peripherals. The device calls :meth:`add_gyro_delta` from
+    the gyro receiver's sink, :meth:`step` from the ΔT timer handler, and the command handler's
+    :meth:`set_pose` / :meth:`reset_pose` / :meth:`configure` from the main loop.
+
+    Args:
+        config: the configuration (defaults when ``None``).
+        counts: the hardware counters at start (int32), the reference of the first step.
+    """
+
+    def __init__(self, config: OdometryConfig | None = None, counts: tuple[int, int] = (0, 0)):
+        self._config = config or OdometryConfig.from_raw()
+        self._d: Derived = derive(self._config)
+        self._cx = wrap_i32(counts[0])
+        self._cy = wrap_i32(counts[1])
+        self._xr = 0  # odometer origin, POS_Q24
+        self._yr = 0
+        self._th = 0  # heading, BA64
+        self._sin, self._cos = 0, ONE_Q62
+        self._px = 0  # reported point, POS_Q24
+        self._py = 0
+        self._vel = VelocityRaw(0, 0, 0)
+        self._pending = 0  # gyro sum since the last step, BA64 (signed)
+        self._pending_frames = 0
+        self._gyro_sum = 0  # raw gyro total, BA64 (uint64)
+        self._silent = 0
+        self._pending_pose: tuple[int, int, int] | None = None
+        self.steps = 0
+        #: count jumps refused (above MAX_COUNTS_PER_STEP), per axis
+        self.count_jumps = [0, 0]
+        #: gyro words refused by the conversion, and deltas refused by the pending limit
+        self.gyro_refused = 0
+        self._enc_latched = [False, False]
+        self._pose_set_latched = False
+        self._bias_state = BiasState.CONFIGURED
+        self._bias_step = self._d.bias_step_ba64
+        self._bias_sum = 0
+        self._bias_done = 0
+        self._bias_net = [0, 0]
+        self._bias_restarts = 0
+        if self._d.bias_steps:
+            self._start_bias()
+        self._set_costs()
+
+    # ---- configuration (main loop) ---------------------------------------------------------
+
+    @property
+    def config(self) -> OdometryConfig:
+        return self._config
+
+    @property
+    def derived(self) -> Derived:
+        """The integer constants in use."""
+        return self._d
+
+    def configure(self, config: OdometryConfig) -> None:
+        """Use a new configuration from the next step on; the pose is kept.
+
+        Bias: bias_time_ms 0 selects gyro_bias_radps; a non-zero bias_time_ms starts (or
+        restarts) an estimation unless one has completed, whose value is kept (rescaled if
+        step_us changed).
+        """
+        old_step = self._d.step_us
+        self._config = config
+        self._d = derive(config)
+        if not self._d.bias_steps:
+            self._bias_state = BiasState.CONFIGURED
+            self._bias_step = self._d.bias_step_ba64
+        elif self._bias_state == BiasState.ESTIMATED:
+            if self._d.step_us != old_step:
+                self._bias_step = sdiv_round(self._bias_step * self._d.step_us, old_step)
+        else:
+            self._start_bias()
+        self._set_costs()
+
+    def _set_costs(self) -> None:
+        d = self._d
+        self._cost_run = _costs.step_cost(d.method, d.centre).cycles
+        self._cost_bias = _costs.STEP_BASE.cycles + _costs.BIAS_STEP.cycles
+        self._cost_pose = _costs.set_pose_cost(d.centre)
+
+    def start_bias_estimation(self) -> None:
+        """Start a new bias estimation over bias_time_ms (``reset`` kind BIAS).
+
+        Raises:
+            ValueError: bias_time_ms is 0 in the configuration.
+        """
+        if not self._d.bias_steps:
+            raise ValueError("bias_time_ms is 0: set it before asking for a bias estimation")
+        self._start_bias()
+
+    def _start_bias(self) -> None:
+        self._bias_state = BiasState.ESTIMATING
+        self._bias_sum = 0
+        self._bias_done = 0
+        self._bias_net = [0, 0]
+
+    # ---- commands (main loop) --------------------------------------------------------------
+
+    def set_pose(self, x_um: int, y_um: int, heading_ba32: int) -> None:
+        """Set the reported point's pose (wire units); applied at the start of the next step.
+
+        Raises:
+            ValueError: a value outside int32.
+        """
+        for name, value in (("x_um", x_um), ("y_um", y_um), ("heading_ba32", heading_ba32)):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"set_pose.{name}: expected an int, got {value!r}")
+            if not INT32_MIN <= value <= INT32_MAX:
+                raise ValueError(f"set_pose.{name}: expected int32, got {value}")
+        self._pending_pose = (x_um, y_um, heading_ba32)
+
+    def reset_pose(self) -> None:
+        """Zero the reported pose (``reset`` kind POSE); applied at the next step."""
+        self.set_pose(0, 0, 0)
+
+    def reset_counts(self, count_x: int, count_y: int) -> None:
+        """Take new counter references (after a decoder restart); no motion is integrated."""
+        self._cx = wrap_i32(count_x)
+        self._cy = wrap_i32(count_y)
+
+    # ---- gyro (receiver sink, RX handler) --------------------------------------------------
+
+    def add_gyro_delta(self, delta_ba64: int) -> int:
+        """Add one accepted gyro yaw delta (signed BA64) to the next step; return cycles."""
+        total = self._pending + delta_ba64
+        if -MAX_PENDING_BA64 < total < MAX_PENDING_BA64:
+            self._pending = total
+            self._pending_frames += 1
+        else:
+            self.gyro_refused += 1
+        return _costs.GYRO_DELTA.cycles
+
+    def add_gyro_word(self, word: int) -> int:
+        """Convert a float32 yaw word (uint32 bits) and add it; refused words are counted."""
+        delta = f32_to_ba64(word & 0xFFFFFFFF)
+        if delta is None:
+            self.gyro_refused += 1
+            return _costs.F32_TO_BA64.cycles
+        return _costs.F32_TO_BA64.cycles + self.add_gyro_delta(delta)
+
+    # ---- the step (ΔT timer handler) -------------------------------------------------------
+
+    def step(self, count_x: int, count_y: int) -> int:
+        """One ΔT step with the counters latched at its end (hardware sense, int32).
+
+        Returns:
+            The cycles this step took (its path: method, reported point, set_pose, bias).
+        """
+        d = self._d
+        cycles = 0
+        if self._pending_pose is not None:
+            self._apply_pose()
+            cycles += self._cost_pose
+        count_x = wrap_i32(count_x)
+        count_y = wrap_i32(count_y)
+        nx = wrap_i32(count_x - self._cx)
+        ny = wrap_i32(count_y - self._cy)
+        self._cx, self._cy = count_x, count_y
+        if not -MAX_COUNTS_PER_STEP <= nx <= MAX_COUNTS_PER_STEP:
+            self.count_jumps[0] += 1
+            self._enc_latched[0] = True
+            nx = 0
+        if not -MAX_COUNTS_PER_STEP <= ny <= MAX_COUNTS_PER_STEP:
+            self.count_jumps[1] += 1
+            self._enc_latched[1] = True
+            ny = 0
+        nx *= d.dir_x
+        ny *= d.dir_y
+        g = self._pending
+        self._pending = 0
+        self._silent = 0 if self._pending_frames else self._silent + 1
+        self._pending_frames = 0
+        self._gyro_sum = (self._gyro_sum + g) & MASK64
+        self.steps += 1
+        if self._bias_state == BiasState.ESTIMATING:
+            return cycles + self._bias_step_update(g, nx, ny)
+
+        phi = mul32x64(d.gyro_scale_q30, g - self._bias_step, 30)  # BA64 delta
+        phi_rad = mul64(phi, PI_Q61, 62)  # RAD_Q62
+        dx = mul32x64(nx, d.wheel_x_mant, d.wheel_x_shift)  # STEP_Q32
+        dy = mul32x64(ny, d.wheel_y_mant, d.wheel_y_shift)
+        sx = dx + mul32x64(d.lever_x_um, phi_rad, 30)
+        ty = dy - mul32x64(d.lever_y_um, phi_rad, 30)
+        sy = mac64(ty, d.sec_alpha_q62, sx, d.tan_alpha_q62, 62)
+        th0 = self._th
+        if d.method == 0:
+            sn, cs = self._sin, self._cos
+        else:
+            sn, cs = sin_cos_q62(th0 + (phi >> 1))
+            if d.method == 2:
+                h = phi_rad >> 1
+                h2 = mul64(h, h, 62)
+                f = INV5040_Q62 - mul64(h2, INV362880_Q62, 62)
+                f = INV120_Q62 - mul64(h2, f, 62)
+                f = INV6_Q62 - mul64(h2, f, 62)
+                f = ONE_Q62 - mul64(h2, f, 62)
+                sx = mul64(sx, f, 62)
+                sy = mul64(sy, f, 62)
+        xr = self._xr + mac64(sx, cs, -sy, sn, 70)  # STEP_Q32 * Q62 >> 70 -> POS_Q24
+        yr = self._yr + mac64(sx, sn, sy, cs, 70)
+        if not (INT64_MIN <= xr <= INT64_MAX and INT64_MIN <= yr <= INT64_MAX):
+            raise FixedPointOverflowError("odometer position left the int64 range")
+        self._xr, self._yr = xr, yr
+        th1 = (th0 + phi) & MASK64
+        self._th = th1
+        sn, cs = sin_cos_q62(th1)
+        self._sin, self._cos = sn, cs
+        if d.centre:
+            px = xr + mac32x64(d.centre_x_um, cs, -d.centre_y_um, sn, 38)
+            py = yr + mac32x64(d.centre_x_um, sn, d.centre_y_um, cs, 38)
+        else:
+            px, py = xr, yr
+        self._vel = VelocityRaw(
+            sat_i32(mul64(check_i64(px - self._px), d.inv_step_q32, 56)),
+            sat_i32(mul64(check_i64(py - self._py), d.inv_step_q32, 56)),
+            sat_i32(mul64(phi, d.omega_q20, 83)),
+        )
+        self._px, self._py = px, py
+        return cycles + self._cost_run
+
+    def _bias_step_update(self, g: int, nx: int, ny: int) -> int:
+        """A step during bias estimation: average the raw gyro; restart if the robot moved."""
+        d = self._d
+        self._vel = VelocityRaw(0, 0, 0)
+        net = self._bias_net
+        net[0] += nx
+        net[1] += ny
+        if abs(net[0]) > BIAS_MOTION_COUNTS or abs(net[1]) > BIAS_MOTION_COUNTS:
+            self._bias_restarts += 1
+            self._start_bias()
+            return self._cost_bias
+        self._bias_sum = check_i64(self._bias_sum + g, "bias sum")
+        self._bias_done += 1
+        if self._bias_done < d.bias_steps:
+            return self._cost_bias
+        self._bias_step = sdiv_round(self._bias_sum, self._bias_done)
+        self._bias_state = BiasState.ESTIMATED
+        return self._cost_bias + _costs.BIAS_FINISH.cycles
+
+    def _apply_pose(self) -> None:
+        assert self._pending_pose is not None
+        x_um, y_um, heading = self._pending_pose
+        self._pending_pose = None
+        d = self._d
+        th = ba32_to_ba64(heading)
+        sn, cs = sin_cos_q62(th)
+        px, py = um_to_q24(x_um), um_to_q24(y_um)
+        if d.centre:
+            self._xr = px - mac32x64(d.centre_x_um, cs, -d.centre_y_um, sn, 38)
+            self._yr = py - mac32x64(d.centre_x_um, sn, d.centre_y_um, cs, 38)
+        else:
+            self._xr, self._yr = px, py
+        self._th = th
+        self._sin, self._cos = sn, cs
+        self._px, self._py = px, py
+        self._pose_set_latched = True
+
+    # ---- outputs ---------------------------------------------------------------------------
+
+    def pose_raw(self) -> PoseRaw:
+        """The reported point's pose as the ``pose`` message's raw fields."""
+        return PoseRaw(q24_to_um(self._px), q24_to_um(self._py), ba64_to_ba32(self._th))
+
+    def velocity_raw(self) -> VelocityRaw:
+        """The reported point's velocity over the last step, field frame, raw fields."""
+        return self._vel
+
+    def raw_totals(self) -> RawTotals:
+        """Counters (direction applied) and the raw gyro sum, as the ``raw`` message has them."""
+        d = self._d
+        return RawTotals(
+            wrap_i32(d.dir_x * self._cx), wrap_i32(d.dir_y * self._cy), ba64_to_ba32(self._gyro_sum)
+        )
+
+    def internal(self) -> InternalState:
+        """The full-precision state (for golden vectors and the float comparison)."""
+        return InternalState(self._px, self._py, self._th, self._xr, self._yr)
+
+    @property
+    def gyro_sum_ba64(self) -> int:
+        """Raw gyro total since start, BA64 (uint64, wraps)."""
+        return self._gyro_sum
+
+    def bias(self) -> BiasStatus:
+        """The bias estimator's state, steps and the bias in use (1e-9 rad/s)."""
+        d = self._d
+        state = self._bias_state
+        nrad = sat_i32(mul64(self._bias_step, d.bias_out_q10, 73))
+        return BiasStatus(state, self._bias_done, d.bias_steps, self._bias_restarts, nrad)
+
+    @property
+    def estimating(self) -> bool:
+        """The core is averaging the gyro bias (the device's BIAS_ESTIMATION state)."""
+        return self._bias_state == BiasState.ESTIMATING
+
+    def flags(self) -> int:
+        """The status-word flags this core owns (StatusFlag bits).
+
+        GYRO_TIMEOUT (no accepted gyro delta for timeout_steps steps, current), ENC_X_FAULT /
+        ENC_Y_FAULT (a refused count jump, latched), POSE_SET (latched).
+        """
+        bits = 0
+        if self._silent >= self._d.timeout_steps:
+            bits |= StatusFlag.GYRO_TIMEOUT
+        if self._enc_latched[0]:
+            bits |= StatusFlag.ENC_X_FAULT
+        if self._enc_latched[1]:
+            bits |= StatusFlag.ENC_Y_FAULT
+        if self._pose_set_latched:
+            bits |= StatusFlag.POSE_SET
+        return int(bits)
+
+    def clear_latched(self) -> None:
+        """Clear the latched flags (once a pose carrying them has been queued)."""
+        self._enc_latched = [False, False]
+        self._pose_set_latched = False
