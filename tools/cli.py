@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "world": ("world", "run a scenario in the simulated world and write edges, gyro bytes, truth"),
     "scenarios": ("scenarios", "list the built-in world scenarios (--profiles: the profiles)"),
     "protocol-files": ("protocol_files", "regenerate the DBC, test vectors and PROTOCOL.md tables"),
+    "vectors": ("vectors", "write or re-check the fixed-point firmware's golden test vectors"),
 }
 
 
