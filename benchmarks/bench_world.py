@@ -108,13 +108,13 @@ def table1() -> None:
     for speed in (0.4, 0.8, 1.2):
         for scen, wheel in (("straight-x", 0), ("straight-y", 1)):
             l2 = []
-            for seed in range(10):
+            for seed in range(20):
                 c = World(scen, "paper", seed=100 + seed, speed_mps=speed).run()
                 odo = decode(c.edge_line, c.edge_level, wheel) * per * 1000
                 l2.append(5000 * 5000 / odo)
             a = np.array(l2)
             print(
-                f"Table 1 equivalent {scen} {speed} m/s, 10 seeds: avg {a.mean():.1f} mm, "
+                f"Table 1 equivalent {scen} {speed} m/s, 20 seeds: avg {a.mean():.1f} mm, "
                 f"sample std {a.std(ddof=1):.2f} mm (paper X 5032.7 / 2.6, Y 5036.2 / 2.0)"
             )
 
