@@ -17,6 +17,10 @@ from protocol.errors import OpwsError
 #: Subcommand name -> (module under ``tools.commands``, one-line help).
 COMMANDS: dict[str, tuple[str, str]] = {
     "decode": ("decode", "decode a raw serial capture or a CAN log, one line per frame"),
+    "info": ("info", "show a device's identity, versions and stream settings"),
+    "monitor": ("monitor", "live view of a device: rate, pose, velocity, status, link statistics"),
+    "record": ("record", "record a device's stream to CSV, TUM, a raw capture or a CAN log"),
+    "config": ("config", "get, set and save a device's configuration parameters by name"),
     "world": ("world", "run a scenario in the simulated world and write edges, gyro bytes, truth"),
     "scenarios": ("scenarios", "list the built-in world scenarios (--profiles: the profiles)"),
     "protocol-files": ("protocol_files", "regenerate the DBC, test vectors and PROTOCOL.md tables"),
