@@ -3,14 +3,18 @@
 Every pose (device time at the end of its step) and every pong (device uptime when it answered)
 received at host time ``h`` gives a sample ``y = h - d`` with ``d`` the device time: the true
 offset plus a delay that is never negative. The smallest ``y`` in each bin of device time lies
-closest to the true offset, so the estimate is a line fitted to the per-bin minima and then
-lowered until no minimum lies below it: a lower envelope. Its slope is the drift (the device
-clock's rate error as seen from the host clock), its value the offset; the offset includes the
-smallest delay the link ever showed (a constant the host cannot separate from the offset).
+closest to the true offset. The estimate is the line below every per-bin minimum that is
+closest to them on average (the linear programme of Moon, Skelly and Towsley's skew estimator):
+its solution is the edge of the lower convex hull of the minima that spans their mean device
+time. Delayed samples (a stalled reader, a burst of stale bytes) lie above the hull and cannot
+pull the line. Its slope is the drift (the rate error of the device clock seen from the host
+clock), its value the offset; the offset includes the smallest delay the link ever showed (a
+constant the host cannot separate from the offset).
 """
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections import deque
 from dataclasses import dataclass
@@ -49,6 +53,31 @@ class ClockEstimate:
     def to_device_s(self, host_s: float) -> float:
         """Device time at host monotonic time ``host_s``."""
         return (host_s - self.offset_s) / (1.0 + self.drift_ppm * 1e-6)
+
+
+#: Shortest device-time span over which a drift is estimated, s (below it: offset only).
+MIN_SPAN_S = 1.0
+
+
+def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def _hull_slope(points: list[tuple[float, float]]) -> float:
+    """Slope of the lower-hull edge of ``points`` (sorted by x) that spans their mean x."""
+    hull: list[tuple[float, float]] = []
+    for p in points:
+        while len(hull) >= 2 and _cross(hull[-2], hull[-1], p) <= 0:
+            hull.pop()
+        hull.append(p)
+    if len(hull) < 2:
+        return 0.0
+    mean_x = sum(p[0] for p in points) / len(points)
+    for a, b in itertools.pairwise(hull):
+        if b[0] >= mean_x:
+            return (b[1] - a[1]) / (b[0] - a[0])
+    a, b = hull[-2], hull[-1]
+    return (b[1] - a[1]) / (b[0] - a[0])
 
 
 class ClockMapper:
@@ -99,19 +128,18 @@ class ClockMapper:
             samples = self._samples
         if not points:
             return None
+        points.sort()
         d = np.array([p[0] for p in points])
         y = np.array([p[1] for p in points])
-        if len(points) < 3 or float(d[-1] - d[0]) < 1.0:
-            slope = 0.0
-        else:
-            slope = float(np.polyfit(d - d[0], y, 1)[0])
+        span = float(d[-1] - d[0])
+        slope = _hull_slope(points) if span >= MIN_SPAN_S else 0.0
         resid = y - slope * d
         offset = float(resid.min())
         est = ClockEstimate(
             offset_s=offset,
             drift_ppm=slope * 1e6,
             samples=samples,
-            span_s=float(d[-1] - d[0]),
+            span_s=span,
             jitter_s=float(np.median(resid - offset)),
         )
         with self._lock:

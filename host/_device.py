@@ -129,7 +129,7 @@ class Device:
         self._event_callbacks: list[EventCallback] = []
         self._taps: list[Tap] = []
         self._latest: Pose | None = None
-        self._rx_times: deque[float] = deque(maxlen=4096)
+        self._rx_times: deque[tuple[float, int]] = deque(maxlen=4096)  # (host s, device µs)
         self._counters = dict.fromkeys(
             ("disconnects", "reconnects", "unmatched_replies", "callback_errors"), 0
         )
@@ -288,10 +288,12 @@ class Device:
                 link[k] = link.get(k, 0) + v
             a = self._assembler.stats
             now = time.monotonic()
-            recent = [t for t in self._rx_times if now - t <= 1.0]
+            # Poses received in the last second, rated by their device times (a burst of
+            # buffered poses read at once must not look like a fast stream).
+            recent = [d for h, d in self._rx_times if now - h <= 1.0]
             rate = 0.0
             if len(recent) >= 2 and recent[-1] > recent[0]:
-                rate = (len(recent) - 1) / (recent[-1] - recent[0])
+                rate = (len(recent) - 1) / ((recent[-1] - recent[0]) * 1e-6)
             latest = self._latest
             return DeviceStats(
                 bytes_in=link.get("bytes_in", 0),
@@ -421,11 +423,18 @@ class Device:
                 return seq
         raise DeviceError("256 requests outstanding: no free sequence byte")
 
-    def ping(self, token: int | None = None) -> float:
-        """Round trip to the device, s; the pong's uptime also feeds the clock mapping."""
+    def ping(
+        self, token: int | None = None, *, timeout: float | None = None, retries: int | None = None
+    ) -> float:
+        """Round trip to the device, s; the pong's uptime also feeds the clock mapping.
+
+        Args:
+            token: echoed by the device (random when ``None``).
+            timeout, retries: override the device's defaults for this call.
+        """
         token = random.getrandbits(32) if token is None else token
         t0 = time.monotonic()
-        reply = self.request("ping", {"token": token})
+        reply = self.request("ping", {"token": token}, timeout=timeout, retries=retries)
         t1 = time.monotonic()
         if int(reply.fields["token"]) != token:
             raise DeviceError(f"ping: token {reply.fields['token']} echoed, sent {token}")
@@ -595,7 +604,7 @@ class Device:
         for pose in poses:
             self.clock_mapper.add(pose.t_device_us, pose.t_host_s)
             self._latest = pose
-            self._rx_times.append(pose.t_host_s)
+            self._rx_times.append((pose.t_host_s, pose.t_device_us))
             if self._resumed_pending:
                 self._resumed_pending = False
                 down = pose.t_host_s - (self._down_since or pose.t_host_s)

@@ -26,7 +26,7 @@ class DeviceStats:
         reconnects: times the port was opened again.
         unmatched_replies: replies that matched no outstanding request (late or foreign).
         callback_errors: exceptions raised by user callbacks (logged, never propagated).
-        rate_hz: pose rate over the last second, Hz.
+        rate_hz: rate of the poses received in the last second, by their device times, Hz.
         last_pose_age_s: time since the last pose arrived, s (``None`` before the first).
         last_rtt_s: round-trip time of the last ping, s (``None`` before the first).
         link: every counter of the link decoder (CAN join faults as ``can_*``).

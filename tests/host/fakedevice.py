@@ -120,7 +120,7 @@ class _PtyPort:
         if self.master is None:
             return
         view = memoryview(data)
-        deadline = time.monotonic() + 0.2
+        deadline = time.monotonic() + 0.005
         while view:
             try:
                 n = os.write(self.master, view)
@@ -667,12 +667,10 @@ class FakeDevice:
                         self._handle(req, now)
                 step_s = self.config[1] * 1e-6
                 n = 0
-                while self._next_step + step_s <= now and n < 200:
+                while self._next_step + step_s <= now:
                     self._next_step += step_s
                     self._step(now)
                     n += 1
-                if n == 200:
-                    self._next_step = now
                 self._flush_replies(now)
 
 

@@ -1,0 +1,116 @@
+"""``opws record URL --out FILE [--format csv|tum|raw|can] [--duration S]``: record the stream.
+
+Formats: ``csv`` (every pose field), ``tum`` (``t x y z qx qy qz qw``, for evo), ``raw`` (the
+exact bytes of a serial link, for ``opws decode`` and ``file://`` replay) and ``can`` (a
+python-can log of a CAN link, format from the suffix: .asc, .blf, .log, .trc). Without
+``--format`` the suffix of ``--out`` decides. A progress line is shown on stderr; Ctrl-C (or
+SIGTERM) stops the recording with the file complete, and so does the end of a replay.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+import time
+
+from tools.commands.info import add_device_arguments, open_device, stop_on_signals
+
+PROG = "opws record"
+_UNITS = {"raw": "bytes", "can": "frames"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_device_arguments(parser)
+    parser.add_argument("--out", required=True, metavar="FILE", help="file to write")
+    parser.add_argument(
+        "--format",
+        choices=["csv", "tum", "raw", "can"],
+        help="recording format (default: from the suffix of --out)",
+    )
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)"
+    )
+
+
+def _progress(rec_count: int, fmt: str, stats: object, elapsed: float, connected: bool) -> str:
+    from host import DeviceStats
+
+    assert isinstance(stats, DeviceStats)
+    unit = _UNITS.get(fmt, "poses")
+    link = "" if connected else "  [link down, reconnecting]"
+    return (
+        f"recording: {elapsed:7.1f} s  {rec_count} {unit}  {stats.poses} poses  "
+        f"{stats.poses_lost} lost  {stats.rate_hz:6.1f} Hz{link}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import host
+
+    if args.duration is not None and not args.duration > 0:
+        print(f"{PROG}: error: --duration: expected a positive time in s", file=sys.stderr)
+        return 2
+    fmt = args.format
+    if fmt is None:
+        try:
+            fmt = host.format_for_path(args.out)
+        except ValueError as err:
+            print(f"{PROG}: error: {err}; or give --format", file=sys.stderr)
+            return 2
+    folder = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(folder):
+        print(f"{PROG}: error: no such folder {folder!r}", file=sys.stderr)
+        return 2
+    dev = open_device(PROG, args)
+    if isinstance(dev, int):
+        return dev
+    tty = sys.stderr.isatty()
+    with dev:
+        try:
+            rec = host.open_recorder(args.out, fmt, dev)
+        except ValueError as err:
+            print(f"{PROG}: error: {err}", file=sys.stderr)
+            return 2
+        except OSError as err:
+            print(f"{PROG}: error: cannot write {args.out}: {err.strerror}", file=sys.stderr)
+            return 2
+        with stop_on_signals() as stop:
+            ended = threading.Event()
+
+            def on_event(event: host.LinkEvent) -> None:
+                if event.kind == "ended":
+                    ended.set()
+                    stop.set()
+
+            dev.add_event_callback(on_event)
+            start = time.monotonic()
+            last_line = 0.0
+            reason = "stopped"
+            with rec:
+                while not stop.wait(0.2):
+                    now = time.monotonic()
+                    if args.duration is not None and now - start >= args.duration:
+                        reason = "duration reached"
+                        break
+                    if tty:
+                        line = _progress(rec.count, fmt, dev.stats(), now - start, dev.connected)
+                        print(f"\r{line}\x1b[K", end="", file=sys.stderr, flush=True)
+                    elif now - last_line >= 5.0:
+                        last_line = now
+                        line = _progress(rec.count, fmt, dev.stats(), now - start, dev.connected)
+                        print(line, file=sys.stderr, flush=True)
+                else:
+                    reason = "end of capture" if ended.is_set() else "interrupted"
+            stats = dev.stats()
+            elapsed = time.monotonic() - start
+    if tty:
+        print(file=sys.stderr)
+    unit = _UNITS.get(fmt, "poses")
+    print(
+        f"{PROG}: {reason}: wrote {args.out} ({fmt}, {rec.count} {unit}) in {elapsed:.1f} s; "
+        f"{stats.poses} poses, {stats.poses_lost} lost, {stats.crc_errors} CRC errors",
+        file=sys.stderr,
+    )
+    return 0
