@@ -16,7 +16,7 @@ import pytest
 from conftest import Bench, start_fake
 
 import host
-from protocol import PROTOCOL_MAJOR, DeviceState, ErrorCode, StatusFlag, StreamContent
+from protocol import PROTOCOL_MAJOR, DeviceState, ErrorCode, StatusFlag
 from protocol.catalogue import PARAMS_BY_NAME
 
 
@@ -199,6 +199,7 @@ def test_incompatible_major_version_is_refused(fake_bench: Bench) -> None:
 def test_velocity_and_raw_are_attached_to_their_pose(bench: Bench) -> None:
     with host.Device(bench.url) as dev:
         divider = int(dev.get_config_raw("stream_divider")) or 1
+        content = int(dev.get_config_raw("stream_content"))
         dev.set_stream(divider, ["pose", "velocity", "raw"])
         try:
             with dev.poses(timeout=2.0) as sub:
@@ -206,7 +207,7 @@ def test_velocity_and_raw_are_attached_to_their_pose(bench: Bench) -> None:
                 poses = [sub.get() for _ in range(20)]
             assert dev.stats().incomplete == 0 or bench.fake is None
         finally:
-            dev.set_stream(divider, StreamContent.POSE)
+            dev.set_stream(divider, content)
     for p in poses:
         assert p.velocity is not None and p.velocity.frame == "field"
         assert p.raw is not None and p.raw.count_x is not None
