@@ -54,6 +54,15 @@ class FrameFault(enum.IntEnum):
     STUCK = 5  #: same sequence number as the previous frame
 
 
+_FAULT_COUNTER = {
+    FrameFault.CRC: "crc_errors",
+    FrameFault.FORMAT: "format_errors",
+    FrameFault.VALUE: "value_errors",
+    FrameFault.STATUS: "status_errors",
+    FrameFault.STUCK: "stuck",
+}
+
+
 @dataclass(frozen=True)
 class GyroFrame:
     """The fields of one frame, as integers (float32 fields as their uint32 bit patterns).
@@ -263,36 +272,26 @@ class GyroReceiver:
 
     def _complete(self) -> int:
         buf = self._buf
-        counters = self.counters
         if _word(buf, 32) != self._crc:
-            counters.crc_errors += 1
             return self._refuse(FrameFault.CRC) + self._resync()
         self._n = 0
-        status, seq = buf[28], buf[29]
-        if status & 0x88 or seq & 0x80:
-            self.last_frame = decode_frame(buf)
-            counters.format_errors += 1
-            return self._refuse(FrameFault.FORMAT)
         frame = decode_frame(buf)
         self.last_frame = frame
-        if any((w >> 23) & 0xFF == 0xFF for w in (*frame.gyro_words, *frame.accel_words)):
-            self._advance_seq(seq)
-            counters.value_errors += 1
-            return self._refuse(FrameFault.VALUE)
-        self.status_fault = not status & self._yaw_bit
-        if self.status_fault:
-            self._advance_seq(seq)
-            counters.status_errors += 1
-            return self._refuse(FrameFault.STATUS)
+        seq = frame.sequence
+        if frame.status & 0x88 or seq & 0x80:
+            return self._refuse(FrameFault.FORMAT)
         if seq == self._last_seq:
-            counters.stuck += 1
             return self._refuse(FrameFault.STUCK)
-        delta = f32_to_ba64(_word(buf, self._yaw_at))
         self._advance_seq(seq)
-        if delta is None:
-            counters.value_errors += 1
+        if any((w >> 23) & 0xFF == 0xFF for w in (*frame.gyro_words, *frame.accel_words)):
             return self._refuse(FrameFault.VALUE)
-        counters.frames_ok += 1
+        self.status_fault = not frame.status & self._yaw_bit
+        if self.status_fault:
+            return self._refuse(FrameFault.STATUS)
+        delta = f32_to_ba64(_word(buf, self._yaw_at))
+        if delta is None:
+            return self._refuse(FrameFault.VALUE)
+        self.counters.frames_ok += 1
         cycles = _costs.FRAME_ACCEPT.cycles
         if self._sink is not None:
             cycles += self._sink(delta)
@@ -300,17 +299,17 @@ class GyroReceiver:
 
     def _advance_seq(self, seq: int) -> None:
         last = self._last_seq
-        if last is not None:
-            step = (seq - last) & 0x7F
-            if step != 1 and step != 0:
-                self.counters.seq_gaps += 1
-                self.counters.frames_missed += step - 1
-                self.gap_latched = True
+        if last is not None and (seq - last) & 0x7F != 1:
+            self.counters.seq_gaps += 1
+            self.counters.frames_missed += ((seq - last) & 0x7F) - 1
+            self.gap_latched = True
         self._last_seq = seq
 
     def _refuse(self, fault: FrameFault) -> int:
-        del fault  # the per-reason counter was incremented by the caller
-        self.counters.frames_bad += 1
+        counters = self.counters
+        name = _FAULT_COUNTER[fault]
+        setattr(counters, name, getattr(counters, name) + 1)
+        counters.frames_bad += 1
         self.bad_latched = True
         return _costs.FRAME_REFUSE.cycles
 

@@ -155,10 +155,6 @@ _CASES: tuple[tuple[str, str, dict[str, int], float, Motion, Sensors, str], ...]
 )
 
 
-def _i64(x: int) -> int:
-    return wrap_i64(x)
-
-
 def _case(
     name: str,
     about: str,
@@ -227,7 +223,7 @@ def _outputs(core: FixedOdometry) -> list[int]:
     return [
         st.x_q24,
         st.y_q24,
-        _i64(st.heading_ba64),
+        wrap_i64(st.heading_ba64),
         st.origin_x_q24,
         st.origin_y_q24,
         pose.x_um,
@@ -281,7 +277,7 @@ def _unit_vectors(seed: int) -> dict[str, Any]:
     ]
     return {
         "f32_to_ba64": [[w, f32_to_ba64(w)] for w in words],
-        "sin_cos_q62": [[_i64(a), *sin_cos_q62(a)] for a in angles],
+        "sin_cos_q62": [[wrap_i64(a), *sin_cos_q62(a)] for a in angles],
         "crc32_mpeg2": [[d.hex(), crc32_mpeg2(d)] for d in crc_data],
         "quad_table": list(QUAD_TABLE),
         "unwrap16": [
