@@ -87,6 +87,8 @@ class ExtiBatchPath:
         self._line_exc = np.asarray(exti._line_exc, np.int64)
         self._table_version = -1
         self._table: tuple[NDArray[np.bool_], Any, int] = (np.zeros(16, bool), None, -1)
+        self._pending: list[tuple[Any, ...]] = []
+        self._pending_n = 0
         #: Edges served by the fast path, and windows it served.
         self.edges = 0
         self.windows = 0
@@ -125,10 +127,10 @@ class ExtiBatchPath:
         """Serve the trigger edges before ``limit``; False if the scalar kernel must."""
         exti = self._exti
         ptr = exti._tptr
-        tcyc = exti._tcyc
-        if tcyc[ptr] < self._skip_until:
+        if exti._tcyc_l[ptr] < self._skip_until:
             return False
-        i1 = int(np.searchsorted(tcyc, limit, "left"))
+        tcyc = exti._tcyc
+        i1 = int(tcyc.searchsorted(limit))
         if i1 - ptr < self.min_edges:
             return False
         ok, obj, _prio = self._line_table()
@@ -136,41 +138,72 @@ class ExtiBatchPath:
             return False
         r = tcyc[ptr:i1]
         lines = exti._tline[ptr:i1]
-        bad = np.flatnonzero(~ok[lines])
-        if bad.size:
-            limit = int(r[bad[0]])
-            r = r[: bad[0]]
-            lines = lines[: bad[0]]
-            if r.size < self.min_edges:
+        good = ok[lines]
+        if not good.all():
+            bad = int(np.argmin(good))
+            limit = int(r[bad])
+            r = r[:bad]
+            lines = lines[:bad]
+            if bad < self.min_edges:
                 return False
         exc = self._line_exc[lines]
         guess = self._guess[lines]
-        for _round in range(self.max_rounds):
+        for rnd in range(self.max_rounds):
             sched = _schedule(r, exc, guess, limit)
             m = sched.accepted
             if m < self.min_edges:
                 self._skip_until = limit
                 return False
-            handled = np.flatnonzero(~sched.lost[:m])
-            order = handled[np.argsort(sched.start[handled], kind="stable")]
-            starts = sched.start[order]
-            irqs = exc[order] - 16
-            idr = self._gpio.idr_at(starts)
+            if sched.lost is None:
+                order = None
+                starts = sched.start[:m]
+                irqs = exc[:m] - 16
+                expect = guess[:m]
+            else:
+                handled = np.flatnonzero(~sched.lost[:m])
+                order = handled[np.argsort(sched.start[handled], kind="stable")]
+                starts = sched.start[order]
+                irqs = exc[order] - 16
+                expect = guess[order]
+            # Every start follows its own edge, so each read has an edge before it.
+            g = self._gpio
+            idr = g._idr[g._cyc.searchsorted(starts) - 1]
             snapshot = obj.save()
             costs = np.asarray(obj.run_batch(irqs, idr, starts), dtype=np.int64)
-            if costs.shape != starts.shape or (costs.size and costs.min() < 1):
-                raise HandlerError("batch handler returned bad costs: expected one >= 1 each")
-            if np.array_equal(costs, guess[order]):
-                self._commit(sched, r, lines, exc, guess, order, costs, m)
+            if costs.shape != starts.shape:
+                raise HandlerError("batch handler returned bad costs: expected one per run")
+            if np.array_equal(costs, expect):
+                if rnd:
+                    self._remember(lines, order, costs, m)
+                self._commit(sched, r, lines, exc, order, starts, costs, m)
                 exti._tptr = ptr + m
-                exti.next_cycle = exti._tcyc_l[ptr + m] if ptr + m < len(exti._tcyc_l) else NEVER
+                n = len(exti._tcyc_l)
+                exti.next_cycle = exti._tcyc_l[ptr + m] if ptr + m < n else NEVER
                 return True
             obj.restore(snapshot)
+            if costs.min() < 1:
+                raise HandlerError("batch handler returned a cost below 1 cycle")
             guess = guess.copy()
-            guess[order] = costs
+            if order is None:
+                guess[:m] = costs
+            else:
+                guess[order] = costs
         self.fallbacks += 1
         self._skip_until = int(r[-1]) + 1
         return False
+
+    def _remember(
+        self,
+        lines: NDArray[np.int64],
+        order: NDArray[np.int64] | None,
+        costs: NDArray[np.int64],
+        m: int,
+    ) -> None:
+        """Each line's last cost becomes its next guess."""
+        seq = lines[:m] if order is None else lines[order]
+        rev = seq[::-1]
+        uniq, first = np.unique(rev, return_index=True)
+        self._guess[uniq] = costs[::-1][first]
 
     def _commit(
         self,
@@ -178,23 +211,60 @@ class ExtiBatchPath:
         r: NDArray[np.int64],
         lines: NDArray[np.int64],
         exc: NDArray[np.int64],
-        guess: NDArray[np.int64],
-        order: NDArray[np.int64],
+        order: NDArray[np.int64] | None,
+        starts: NDArray[np.int64],
         costs: NDArray[np.int64],
         m: int,
     ) -> None:
+        """Account for the window; per-interrupt sums are folded in later by :meth:`flush`."""
+        core = self._core
+        if order is None:
+            ex_inv = exc[:m]
+            lat = None
+            ovh = None
+            line_req = lines[:m]
+            line_lost = None
+        else:
+            lost = sched.lost
+            assert lost is not None
+            ex_inv = exc[order]
+            lat = starts - r[order]
+            ovh = sched.ovh_in[order] + sched.ovh_out[order]
+            line_req = lines[order]
+            line_lost = lines[:m][lost[:m]]
+        self._pending.append((ex_inv, lat, costs, ovh, line_req, line_lost))
+        self._pending_n += m
+        core.events += m
+        self.edges += m
+        self.windows += 1
+        if self._pending_n > 1 << 18:
+            self.flush()
+        if core.trace is not None:
+            self._trace(sched, r, lines, exc, order, costs, m)
+
+    def flush(self) -> None:
+        """Fold the deferred statistics of served windows into the MCU's counters."""
+        if not self._pending:
+            return
         core = self._core
         exti = self._exti
-        lost = sched.lost[:m]
-        ex_inv = exc[order]
-        lat = sched.start[order] - r[order]
-        ovh = sched.ovh_in[order] + sched.ovh_out[order]
-        for e in np.unique(ex_inv).tolist():
-            sel = ex_inv == e
+        pend = self._pending
+        self._pending = []
+        self._pending_n = 0
+        ex = np.concatenate([p[0] for p in pend])
+        costs = np.concatenate([p[2] for p in pend])
+        lat = np.concatenate(
+            [p[1] if p[1] is not None else np.full(p[0].size, ENTRY_CYCLES, np.int64) for p in pend]
+        )
+        ovh = np.concatenate(
+            [p[3] if p[3] is not None else np.full(p[0].size, _SOLO, np.int64) for p in pend]
+        )
+        for e in np.unique(ex).tolist():
+            sel = ex == e
             ls = lat[sel]
             core.add_batch_stats(
                 e,
-                int(sel.sum()),
+                int(ls.size),
                 int(ls.sum()),
                 int(ls.min()),
                 int(ls.max()),
@@ -202,23 +272,13 @@ class ExtiBatchPath:
                 int(ovh[sel].sum()),
             )
         core._busy_total += int(ovh.sum()) + int(costs.sum())
-        line_m = lines[:m]
-        req = np.bincount(line_m[~lost], minlength=16)
-        lst = np.bincount(line_m[lost], minlength=16)
-        for line in np.flatnonzero(req | lst).tolist():
-            exti.requests[line] += int(req[line])
-            exti.lost_edges[line] += int(lst[line])
-        core.events += m
-        # Remember each line's last cost as the next guess.
-        last = {}
-        for k, line in enumerate(lines[order].tolist()):
-            last[line] = k
-        for line, k in last.items():
-            self._guess[line] = costs[k]
-        self.edges += m
-        self.windows += 1
-        if core.trace is not None:
-            self._trace(sched, r, lines, exc, order, costs, m)
+        req = np.bincount(np.concatenate([p[4] for p in pend]), minlength=16)
+        lost_parts = [p[5] for p in pend if p[5] is not None and p[5].size]
+        lst = np.bincount(np.concatenate(lost_parts), minlength=16) if lost_parts else None
+        for line in range(16):
+            exti._requests[line] += int(req[line])
+            if lst is not None:
+                exti._lost_edges[line] += int(lst[line])
 
     def _trace(
         self,
@@ -226,17 +286,20 @@ class ExtiBatchPath:
         r: NDArray[np.int64],
         lines: NDArray[np.int64],
         exc: NDArray[np.int64],
-        order: NDArray[np.int64],
+        order: NDArray[np.int64] | None,
         costs: NDArray[np.int64],
         m: int,
     ) -> None:
         """Trace records in the kernel's order: CPU transition first, then inputs."""
+        if order is None:
+            order = np.arange(m)
+        lost = sched.lost if sched.lost is not None else np.zeros(m, bool)
         recs: list[tuple[int, int, int, tuple[int, int, int]]] = []
         pend, lost_k = int(TraceKind.PEND), int(TraceKind.LOST)
         start_k, end_k, sleep_k = int(TraceKind.START), int(TraceKind.END), int(TraceKind.SLEEP)
         for i in range(m):
             c = int(r[i])
-            if sched.lost[i]:
+            if lost[i]:
                 recs.append((c, 1, i, (c, lost_k, int(lines[i]))))
             else:
                 recs.append((c, 1, i, (c, pend, int(exc[i]) - 16)))
@@ -245,25 +308,29 @@ class ExtiBatchPath:
             irq = int(exc[i]) - 16
             recs.append((s, 0, 0, (s, start_k, irq)))
             recs.append((s + int(costs[j]), 0, 0, (s + int(costs[j]), end_k, irq)))
-        for f in sched.sleeps:
-            if f < NEVER:
-                recs.append((f, 0, 0, (f, sleep_k, 0)))
+        # One sleep per busy period; distinct busy periods end at distinct cycles.
+        for f in np.unique(sched.period_end[:m]).tolist():
+            recs.append((f, 0, 0, (f, sleep_k, 0)))
         recs.sort(key=lambda x: (x[0], x[1], x[2]))
         assert self._core.trace is not None
         self._core.trace.extend(rec for *_k, rec in recs)
 
 
 class _Schedule:
-    """The exact schedule of a window of EXTI requests at one priority level."""
+    """The exact schedule of a window of EXTI requests at one priority level.
 
-    __slots__ = ("accepted", "lost", "ovh_in", "ovh_out", "sleeps", "start")
+    ``lost``, ``ovh_in`` and ``ovh_out`` are None when every request was solo (latency 12,
+    overhead 12 + 10, no edge lost).
+    """
 
-    def __init__(self, n: int) -> None:
-        self.start = np.zeros(n, np.int64)
-        self.lost = np.zeros(n, bool)
-        self.ovh_in = np.zeros(n, np.int64)
-        self.ovh_out = np.zeros(n, np.int64)
-        self.sleeps: list[int] = []
+    __slots__ = ("accepted", "lost", "ovh_in", "ovh_out", "period_end", "start")
+
+    def __init__(self, start: NDArray[np.int64]) -> None:
+        self.start = start
+        self.lost: NDArray[np.bool_] | None = None
+        self.ovh_in: NDArray[np.int64] = start
+        self.ovh_out: NDArray[np.int64] = start
+        self.period_end = start  # cycle each request's busy period ends (CPU asleep again)
         self.accepted = 0
 
 
@@ -274,20 +341,20 @@ def _schedule(
 
     Only busy periods that end (CPU back to sleep) before ``limit`` are accepted.
     """
-    n = r.size
-    s = _Schedule(n)
-    s.start[:] = r + ENTRY_CYCLES
-    s.ovh_in[:] = ENTRY_CYCLES
-    s.ovh_out[:] = EXIT_CYCLES
-    busy_end = r + _SOLO + cost
+    s = _Schedule(r + ENTRY_CYCLES)
+    busy_end = s.start + cost
+    busy_end += EXIT_CYCLES
     inter = np.flatnonzero(r[1:] < busy_end[:-1])
+    s.period_end = busy_end
     if inter.size == 0:
-        m = int(np.searchsorted(busy_end, limit, "left"))
-        s.accepted = m
-        s.sleeps = busy_end[:m].tolist()
+        s.accepted = int(busy_end.searchsorted(limit))
         return s
     # Clusters: replay with the kernel's rules; edges outside clusters stay solo.
-    period_end = busy_end.copy()
+    n = r.size
+    s.lost = np.zeros(n, bool)
+    s.ovh_in = np.full(n, ENTRY_CYCLES, np.int64)
+    s.ovh_out = np.full(n, EXIT_CYCLES, np.int64)
+    period_end = busy_end
     free = 0
     r_l = r.tolist()
     exc_l = exc.tolist()
@@ -298,10 +365,7 @@ def _schedule(
         j, f = _cluster(k, r_l, exc_l, cost_l, s)
         period_end[k:j] = f
         free = j
-    m = int(np.searchsorted(period_end, limit, "left"))
-    s.accepted = m
-    # One sleep per busy period; distinct busy periods end at distinct cycles.
-    s.sleeps = np.unique(period_end[:m]).tolist()
+    s.accepted = int(period_end.searchsorted(limit))
     return s
 
 
@@ -322,6 +386,7 @@ def _cluster(
     ovh_in = s.ovh_in
     ovh_out = s.ovh_out
     lost = s.lost
+    assert lost is not None
     while True:
         t_in = r[i] if i < n else NEVER
         t = cpu_next if cpu_next <= t_in else t_in

@@ -140,6 +140,7 @@ class Core:
         # Peripheral hooks.
         self._lazy: list[Callable[[int], None]] = []
         self.pins: PinSource | None = None
+        self.flushers: list[Callable[[], None]] = []  # fold deferred fast-path statistics
         self.batch_enabled = True
         self.version = 0  # bumped on every NVIC configuration change (fast-path caches)
         self.halted: str | None = None
@@ -497,6 +498,8 @@ class Core:
     # ------------------------------------------------------------------ reporting
     def busy_cycles(self) -> int:
         """CPU cycles spent outside WFI sleep since cycle 0 (entry, bodies, exits)."""
+        for flush in self.flushers:
+            flush()
         if self._phase != IDLE and self.halted is None:
             return self._busy_total + self.now - self._busy_since
         return self._busy_total

@@ -48,9 +48,13 @@ class DmaStream:
     # --------------------------------------------------------------- registers
     def configure_interrupts(self, *, half: bool = False, complete: bool = False) -> None:
         """SxCR.HTIE and SxCR.TCIE."""
+        if self.sync is not None:
+            self.sync(self._core.now)
         self._htie = half
         self._tcie = complete
         self._update_level()
+        if self.on_change is not None:
+            self.on_change()
 
     @property
     def flags(self) -> int:

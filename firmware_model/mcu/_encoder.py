@@ -191,11 +191,6 @@ class EncoderTimer:
         self._state_last = 0  # state after the last stored transition
         self._cnt_ref = 0  # CNT value at the reference point
         self._count_ref = 0  # net count at the reference point
-        # Raw edges not yet in the past (kept to restart the filter on a reconfiguration).
-        self._raw_cyc: NDArray[np.int64] = np.zeros(0, np.int64)
-        self._raw_ch: NDArray[np.int64] = np.zeros(0, np.int64)
-        self._raw_lvl: NDArray[np.int64] = np.zeros(0, np.int64)
-        self._raw_level: list[int | None] = [None, None]
         self._filters = [FilterState(0, 0, 0, 0), FilterState(0, 0, 0, 0)]
         self._pn = [(timer_div, 1), (timer_div, 1)]
         gpio.connect(pins, self._on_edges)
@@ -323,20 +318,15 @@ class EncoderTimer:
     def _on_edges(
         self, cycles: NDArray[np.int64], pins: NDArray[np.uint8], levels: NDArray[np.uint8]
     ) -> None:
-        ch = (pins == self.pins[1]).astype(np.int64)
-        lvl = levels.astype(np.int64)
-        now = self._core.now
-        k = int(np.searchsorted(self._raw_cyc, now, "left"))
-        self._raw_cyc = np.concatenate((self._raw_cyc[k:], cycles))
-        self._raw_ch = np.concatenate((self._raw_ch[k:], ch))
-        self._raw_lvl = np.concatenate((self._raw_lvl[k:], lvl))
-        self._trim(now)
-        if self._enabled:
-            self._process(cycles, ch, lvl)
-        for c in (0, 1):
-            sel = lvl[ch == c]
-            if sel.size:
-                self._raw_level[c] = int(sel[-1])
+        """New real edges of the port (only this timer's pins matter, and only if enabled)."""
+        if not self._enabled:
+            return
+        p1, p2 = self.pins
+        sel = (pins == p1) | (pins == p2)
+        if not sel.any():
+            return
+        self._trim(self._core.now)
+        self._process(cycles[sel], (pins[sel] == p2).astype(np.int64), levels[sel].astype(np.int64))
 
     def _process(
         self, cycles: NDArray[np.int64], ch: NDArray[np.int64], lvl: NDArray[np.int64]
@@ -396,24 +386,14 @@ class EncoderTimer:
             self._tr_cum = self._tr_cum[:k]
             self._tr_state = self._tr_state[:k]
 
-    def _input_level(self, c: int, k: int) -> int:
-        """Raw level of channel ``c`` at the current cycle (``k``: raw edges before now)."""
-        before = np.flatnonzero(self._raw_ch[:k] == c)
-        if before.size:
-            return int(self._raw_lvl[before[-1]])
-        after = np.flatnonzero(self._raw_ch[k:] == c)
-        if after.size:
-            return 1 - int(self._raw_lvl[k + after[0]])
-        known = self._raw_level[c]
-        return known if known is not None else (self._gpio._last_idr >> self.pins[c]) & 1
-
     def _restart(self) -> None:
         """(Re)start the input filters at the current cycle from the current input levels."""
         now = self._core.now
         self._drop_from(now)
         self._pn = [self.filter_setting(1), self.filter_setting(2)]
-        k = int(np.searchsorted(self._raw_cyc, now, "left"))
-        levels = [self._input_level(c, k) ^ self._pol[c] for c in (0, 1)]
+        g = self._gpio
+        idr = g.idr
+        levels = [((idr >> pin) & 1) ^ pol for pin, pol in zip(self.pins, self._pol, strict=True)]
         if not self._started:
             # First start: the filtered outputs take the input levels without counting.
             self._started = True
@@ -422,5 +402,6 @@ class EncoderTimer:
             out = (self._state_last >> c) & 1
             start = now // self._pn[c][0] + 1
             self._filters[c] = FilterState(out, levels[c], start, start)
-        if k < self._raw_cyc.size:
-            self._process(self._raw_cyc[k:], self._raw_ch[k:], self._raw_lvl[k:])
+        # Edges already scheduled for now or later: the GPIO port still holds them.
+        k = int(np.searchsorted(g._cyc, now, "left"))
+        self._on_edges(g._cyc[k:], g._line[k:], g._lvl[k:])

@@ -54,7 +54,7 @@ class Gpio:
         self._base_idr = 0  # IDR before the first buffered edge
         self._last_idr = 0  # IDR after the last scheduled edge
         self._last_cycle = -1
-        self._listeners: list[tuple[int, EdgeListener]] = []
+        self._listeners: list[EdgeListener] = []
         self._exti: Exti | None = None
         #: Scheduled events that did not change their pin's level (ignored, counted).
         self.redundant_edges = 0
@@ -88,12 +88,18 @@ class Gpio:
         n = cyc.size
         if n == 0:
             return
-        if np.any(line < 0) or np.any(line >= N_PINS):
+        if line.dtype != np.uint8:
+            if line.min() < 0 or line.max() >= N_PINS:
+                raise ScheduleError(f"pin numbers must be 0..{N_PINS - 1}")
+            line = line.astype(np.uint8)
+        elif line.max() >= N_PINS:
             raise ScheduleError(f"pin numbers must be 0..{N_PINS - 1}")
-        if np.any((lvl != 0) & (lvl != 1)):
+        if lvl.dtype != np.uint8:
+            if lvl.min() < 0:
+                raise ScheduleError("levels must be 0 or 1")
+            lvl = lvl.astype(np.uint8)
+        if lvl.max() > 1:
             raise ScheduleError("levels must be 0 or 1")
-        line = line.astype(np.uint8)
-        lvl = lvl.astype(np.uint8)
         first = int(cyc[0])
         if first < self._core.now or first < self._last_cycle:
             raise ScheduleError(
@@ -120,10 +126,8 @@ class Gpio:
         self._line = np.concatenate((self._line[keep:], line))
         self._lvl = np.concatenate((self._lvl[keep:], lvl))
         self._idr = np.concatenate((self._idr[keep:], idr))
-        for pins_mask, listener in self._listeners:
-            sel = ((pins_mask >> line) & 1).astype(bool)
-            if sel.any():
-                listener(cyc[sel], line[sel], lvl[sel])
+        for listener in self._listeners:
+            listener(cyc, line, lvl)
         if self._exti is not None:
             self._exti.rebuild(now)
 
@@ -144,20 +148,17 @@ class Gpio:
         return cyc, line, lvl, idr
 
     def connect(self, pins: tuple[int, ...], listener: EdgeListener) -> None:
-        """Feed every future real edge of ``pins`` to ``listener`` (a timer input stage)."""
-        mask = 0
+        """Feed every future real edge to ``listener`` (a timer input stage on ``pins``)."""
         for pin in pins:
             if not 0 <= pin < N_PINS:
                 raise ValueError(f"pin: expected 0..{N_PINS - 1}, got {pin}")
-            mask |= 1 << pin
-        self._listeners.append((mask, listener))
+        self._listeners.append(listener)
 
     # ----------------------------------------------------------------- registers
     @property
     def idr(self) -> int:
         """GPIOx_IDR: pin levels seen at the current cycle (edges of earlier cycles)."""
-        now = self._core.now
-        k = int(np.searchsorted(self._cyc, now, "left"))
+        k = int(self._cyc.searchsorted(self._core.now))
         return int(self._idr[k - 1]) if k > 0 else self._base_idr
 
     def idr_at(self, cycles: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -193,11 +194,23 @@ class Exti:
         self._tline_l: list[int] = []
         self._tptr = 0
         self.next_cycle = NEVER
-        #: Edges lost per line because the line's pending bit was still set.
-        self.lost_edges = [0] * N_PINS
-        #: Edges that set a pending bit, per line.
-        self.requests = [0] * N_PINS
+        self._lost_edges = [0] * N_PINS
+        self._requests = [0] * N_PINS
         self.batch_path: ExtiBatchPath | None = None
+
+    @property
+    def lost_edges(self) -> list[int]:
+        """Per line: edges lost because the line's pending bit was still set."""
+        if self.batch_path is not None:
+            self.batch_path.flush()
+        return list(self._lost_edges)
+
+    @property
+    def requests(self) -> list[int]:
+        """Per line: edges that set the pending bit."""
+        if self.batch_path is not None:
+            self.batch_path.flush()
+        return list(self._requests)
 
     # ----------------------------------------------------------------- registers
     @property
@@ -261,6 +274,12 @@ class Exti:
         core = self._core
         now = core.now
         active = self._pr & self._imr
+        if lines < 32:  # only the dedicated vectors EXTI0..4 (the common case)
+            while lines:
+                line = (lines & -lines).bit_length() - 1
+                lines &= lines - 1
+                core.set_level(self._line_exc[line], bool(active >> line & 1), now)
+            return
         for exc, mask in self._exc_lines.items():
             if mask & lines:
                 core.set_level(exc, bool(active & mask), now)
@@ -294,12 +313,12 @@ class Exti:
             ptr += 1
             bit = 1 << line
             if self._pr & bit:
-                self.lost_edges[line] += 1
+                self._lost_edges[line] += 1
                 if core.trace is not None:
                     core.trace.append((cycle, _LOST, line))
             else:
                 self._pr |= bit
-                self.requests[line] += 1
+                self._requests[line] += 1
                 core.set_level(self._line_exc[line], True, cycle)
         core.events += ptr - self._tptr
         self._tptr = ptr

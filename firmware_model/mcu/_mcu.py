@@ -168,6 +168,7 @@ class Mcu:
         self.gpio = Gpio(core)
         self.exti = Exti(core, self.gpio)
         self.exti.batch_path = ExtiBatchPath(core, self.exti, self.gpio)
+        core.flushers.append(self.exti.batch_path.flush)
         core.pins = self.exti
         clk = cfg.clock
         self.tim2 = EncoderTimer(core, self.gpio, "TIM2", cfg.tim2_pins, 32, clk.timer_div(1))
@@ -258,6 +259,7 @@ class Mcu:
     def stats(self) -> McuStats:
         """The counters so far."""
         core = self._core
+        busy = core.busy_cycles()  # folds in the fast path's deferred statistics first
         irqs: dict[str, IrqStats] = {}
         for irq in Irq:
             exc = irq + 16
@@ -276,7 +278,7 @@ class Mcu:
         batch = self.exti.batch_path
         return McuStats(
             cycles=core.now,
-            busy_cycles=core.busy_cycles(),
+            busy_cycles=busy,
             irqs=irqs,
             lost_edges=tuple(self.exti.lost_edges),
             exti_requests=tuple(self.exti.requests),

@@ -278,6 +278,8 @@ class Usart:
         k = ptr
         if self._dma_rx_active():
             dma = self.rx_dma
+            if dma.circular and not (dma._htie or dma._tcie):
+                return  # nothing observable happens at a crossing: reads sync lazily
             half = dma.size - dma.size // 2
             k += (half if dma.pos < half else dma.size) - dma.pos - 1
             if k >= n:
