@@ -11,6 +11,7 @@ The pieces:
 
 - :class:`Device`: handshake, the pose stream (iterator, :meth:`Device.latest`, callbacks,
   ``async for``), commands with timeout and retry, statistics, clock mapping, reconnection;
+- :class:`AsyncDevice`: the same with coroutine commands, for asyncio programs;
 - :func:`open_transport` and :class:`Transport`: the links (serial, CAN, replay) by URL;
 - :class:`Pose`, :class:`Velocity`, :class:`RawCounts`, :class:`DeviceInfo`,
   :class:`LinkEvent`: immutable values in SI units;
@@ -18,6 +19,7 @@ The pieces:
 - :mod:`host.errors`: the error tree (all :class:`protocol.OpwsError`).
 """
 
+from host._aio import AsyncDevice
 from host._clock import ClockEstimate, ClockMapper
 from host._device import Device, open_device
 from host._pose import DeviceInfo, LinkEvent, Pose, RawCounts, Velocity
@@ -53,6 +55,7 @@ __all__ = [
     "BACKENDS",
     "FORMATS",
     "VALID_FORMS",
+    "AsyncDevice",
     "CanLogRecorder",
     "ClockEstimate",
     "ClockMapper",

@@ -140,6 +140,7 @@ class StreamAssembler:
         self._last = None
         self._orphans.clear()
         self._counts = None
+        self._anchor = None
         return out
 
     # ---- feeding ----------------------------------------------------------------------------
@@ -190,7 +191,9 @@ class StreamAssembler:
             self.restarted += 1
             self._orphans.clear()
             self._counts = None
-            return out + self._accept(part, part.seq, t_us, rx, 0)
+            self._anchor = None
+            # A restarted device counts from its boot: take its time as it comes.
+            return out + self._accept(part, part.seq, part.t_us, rx, 0)
         if delta <= 0:
             self.stats.duplicates += 1
             return out

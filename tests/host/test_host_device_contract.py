@@ -316,3 +316,48 @@ def test_iteration_ends_when_the_device_closes(bench: Bench) -> None:
         next(sub)
     with pytest.raises(host.TransportError):
         dev.ping()
+
+
+def test_async_device_commands_and_stream(bench: Bench) -> None:
+    async def session() -> tuple[float, list[host.Pose], object]:
+        async with await host.AsyncDevice.open(bench.url) as dev:
+            rtt = await dev.ping()
+            value = await dev.get_config("step_us")
+            poses = []
+            async for pose in dev.poses(timeout=2.0):
+                poses.append(pose)
+                if len(poses) == 5:
+                    break
+            return rtt, poses, value
+
+    rtt, poses, step = asyncio.run(session())
+    assert rtt > 0 and len(poses) == 5 and isinstance(step, int) and step > 0
+
+
+def test_reboot_restarts_counting_without_loss_or_duplicates(fake_bench: Bench) -> None:
+    with host.Device(fake_bench.url) as dev:
+        with dev.poses(timeout=2.0) as sub:
+            before = [sub.get() for _ in range(5)]
+            dev.reset("reboot")
+            after = _first(sub, lambda p: p.seq < before[-1].seq)  # counting began again
+            more = [sub.get() for _ in range(5)]
+        stats = dev.stats()
+    assert after.t_device_us < before[-1].t_device_us
+    seqs = [after.seq] + [p.seq for p in more]
+    assert seqs == sorted(set(seqs))
+    assert stats.poses_lost == 0 and stats.duplicates == 0
+
+
+def test_can_base_identifier_from_the_url() -> None:
+    from fakedevice import FakeDevice, VirtualCanLink
+
+    fake = FakeDevice(VirtualCanLink(base=0x300), base=0x300, rate_hz=200)
+    try:
+        assert fake.url.endswith("?base=0x300")
+        with host.Device(fake.url) as dev:
+            poses = _collect(dev, 5)
+        assert len(poses) == 5
+        with pytest.raises(host.DeviceTimeoutError):  # the default base hears nothing
+            host.Device(fake.url.split("?")[0], timeout=0.05, retries=0)
+    finally:
+        fake.stop()

@@ -87,6 +87,17 @@ def test_a_restart_is_recognised_not_counted_as_loss() -> None:
     assert asm.stats.restarts == 1 and asm.stats.lost == 0 and asm.stats.duplicates == 0
 
 
+def test_anchor_gives_full_device_time_and_a_restart_drops_it() -> None:
+    up_us = 3 * 3600 * 10**6  # 3 h of uptime: the 32-bit t_us has wrapped twice
+    asm = StreamAssembler(step_us=STEP_US, stride=1)
+    asm.anchor(up_us, 10.0)
+    (p,) = asm.feed(_pose(7, up_us + 2000), 10.002)
+    assert p.t_device_us == up_us + 2000
+    asm.feed(_pose(8, up_us + 3000), 10.003)
+    (q,) = asm.feed(_pose(0, 1000), 10.004) + asm.flush_due(11.0)  # rebooted
+    assert (q.seq, q.t_device_us) == (0, 1000) and asm.stats.restarts == 1
+
+
 def test_velocity_after_or_before_its_pose_is_attached() -> None:
     asm = StreamAssembler(step_us=STEP_US, stride=1)
     asm.set_content(StreamContent.POSE | StreamContent.VELOCITY)
