@@ -20,7 +20,7 @@ from typing import Any
 
 from host._clock import ClockEstimate
 from host._device import Device
-from host._pose import DeviceInfo, LinkEvent, Pose
+from host._pose import DeviceInfo, Pose
 from host._stats import DeviceStats
 from host._subscription import PoseSubscription
 from protocol.catalogue import ResetKind, StreamContent
@@ -50,10 +50,9 @@ class AsyncDevice:
 
     def poses(self, timeout: float | None = None, *, events: bool = False) -> PoseSubscription[Any]:
         """Subscribe to the poses from now on; use with ``async for``."""
-        sub: PoseSubscription[Pose | LinkEvent] = (
-            self.device.poses(timeout, events=True) if events else self.device.poses(timeout)
-        )
-        return sub
+        if events:
+            return self.device.poses(timeout, events=True)
+        return self.device.poses(timeout)
 
     def latest(self, max_age_s: float | None = None) -> Pose | None:
         return self.device.latest(max_age_s)
