@@ -21,18 +21,19 @@ Verification: :class:`ReferenceOdometry` (float64, same algorithm), :func:`make_
 :func:`compare` (synthetic inputs, fixed-versus-float), and the golden vectors
 (:func:`generate_vectors`, :func:`check_vectors`, ``opws vectors``).
 
-Example:
-    >>> core = FixedOdometry(OdometryConfig.from_raw({"bias_time_ms": 0}))
-    >>> core.add_gyro_word(0x3A83126F)  # a float32 yaw delta of 1e-3 rad
-    >>> core.step(120, -40)             # counters latched at the end of the step
-    >>> core.pose_raw()                 # (x_um, y_um, heading_ba32)
+Example::
+
+    core = FixedOdometry(OdometryConfig.from_raw({"bias_time_ms": 0}))
+    core.add_gyro_word(0x3A83126F)  # a float32 yaw delta of 1e-3 rad (returns cycles)
+    core.step(120, -40)             # counters latched at the end of the step (returns cycles)
+    core.pose_raw()                 # PoseRaw(x_um, y_um, heading_ba32)
 """
 
 from __future__ import annotations
 
 from firmware_model.firmware import _costs as costs
 from firmware_model.firmware._config import METHODS, Derived, OdometryConfig, derive, wheel_constant
-from firmware_model.firmware._crc import crc32_mpeg2, crc32_mpeg2_update
+from firmware_model.firmware._crc import crc32_mpeg2
 from firmware_model.firmware._encoder import (
     ILLEGAL,
     QUAD_TABLE,
@@ -150,7 +151,6 @@ __all__ = [
     "constants",
     "costs",
     "crc32_mpeg2",
-    "crc32_mpeg2_update",
     "decode_frame",
     "decode_slot",
     "derive",

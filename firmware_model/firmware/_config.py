@@ -25,7 +25,7 @@ from firmware_model.firmware._qformat import (
     PI_Q61,
 )
 from firmware_model.firmware._trig import sin_cos_q62
-from protocol.catalogue import PARAMS, PARAMS_BY_NAME, param
+from protocol.catalogue import PARAMS, param
 from protocol.errors import ConfigError
 
 #: Integration methods by the raw value of the ``integration`` parameter.
@@ -61,12 +61,6 @@ class OdometryConfig:
                 raise ConfigError(f"{p.name}: expected {p.range_text()}, got raw {raw!r}")
             merged[p.name] = raw
         return cls(merged)
-
-    def raw(self, name: str) -> int:
-        """Raw value of parameter ``name``."""
-        if name not in PARAMS_BY_NAME:
-            raise ConfigError(f"unknown parameter {name!r}")
-        return self.values[name]
 
     def replace(self, **raw: int) -> OdometryConfig:
         """A copy with some raw values changed (validated)."""

@@ -31,11 +31,6 @@ def _build_table() -> tuple[int, ...]:
 TABLE: tuple[int, ...] = _build_table()
 
 
-def crc32_mpeg2_update(crc: int, byte: int) -> int:
-    """One table step: the register ``crc`` after byte ``byte`` (both unsigned)."""
-    return ((crc << 8) & 0xFFFFFFFF) ^ TABLE[((crc >> 24) ^ byte) & 0xFF]
-
-
 def crc32_mpeg2(data: Iterable[int], crc: int = INIT) -> int:
     """CRC-32/MPEG-2 of ``data`` (bytes or ints 0..255), starting from register ``crc``."""
     table = TABLE

@@ -53,13 +53,6 @@ def check_i64(x: int, what: str = "value") -> int:
     return x
 
 
-def check_i32(x: int, what: str = "value") -> int:
-    """Return ``x`` if it fits ``int32_t``; raise :class:`FixedPointOverflowError` otherwise."""
-    if not INT32_MIN <= x <= INT32_MAX:
-        raise FixedPointOverflowError(f"{what}: {x} does not fit int32")
-    return x
-
-
 def sat_i32(x: int) -> int:
     """``x`` clamped to -2^31..2^31-1 (``SSAT``-style saturation of a wider value)."""
     if x > INT32_MAX:
@@ -133,8 +126,3 @@ def sdiv_round(n: int, d: int) -> int:
     if not (INT64_MIN // 4 <= n <= INT64_MAX // 4 and 0 < d <= INT32_MAX):
         raise FixedPointOverflowError(f"sdiv_round({n}, {d}) outside the supported range")
     return (2 * n + d) // (2 * d)
-
-
-def bit_length_u64(x: int) -> int:
-    """Number of significant bits of a non-negative value (``64 - __builtin_clzll(x)``)."""
-    return x.bit_length()

@@ -42,7 +42,6 @@ from firmware_model.firmware._intmath import (
     INT32_MIN,
     MASK32,
     MASK64,
-    mul64,
     shr_round,
     wrap_i32,
 )
@@ -215,11 +214,6 @@ def ba64_to_ba32(heading: int) -> int:
 def ba32_to_ba64(heading: int) -> int:
     """Wire BA32 (int32) -> BA64 heading (uint64), exact."""
     return (heading & MASK32) << 32
-
-
-def ba64_to_rad_q62(delta: int) -> int:
-    """Signed BA64 delta (|delta| < 2^63) -> radians in Q62: delta * pi / 2."""
-    return mul64(delta, PI_Q61, 62)
 
 
 def q24_to_um(pos: int) -> int:

@@ -96,10 +96,6 @@ class Run:
     def steps(self) -> int:
         return len(self.counts_x)
 
-    def step_words(self, k: int) -> list[int]:
-        """The gyro words received during step ``k``."""
-        return [int(w) for w in self.words[self._offsets[k] : self._offsets[k + 1]]]
-
     def iter_steps(self) -> Iterator[tuple[int, int, list[int]]]:
         """(counter x, counter y, words) per step."""
         cx, cy = self.counts_x.tolist(), self.counts_y.tolist()
