@@ -135,7 +135,10 @@ def filter_edges(
         state.out = int(ql[-1])
     state.level = int(rl[-1])
     state.start = int(rs[-1])
-    state.prev_start = int(rs[-2]) if rs.size >= 2 else state.start
+    # The open run can only turn out empty if its first sample lies after the horizon (a later
+    # edge may then come before that sample); only then is the run before it still needed.
+    can_vanish = rs.size >= 2 and int(rs[-1]) * period > horizon
+    state.prev_start = int(rs[-2]) if can_vanish else state.start
     return out_cyc, out_lvl
 
 
@@ -335,9 +338,9 @@ class EncoderTimer:
         parts_c = []
         parts_ch = []
         for c in (0, 1):
+            # A channel without new edges still runs: its open run may qualify before the
+            # horizon, and must then be stored in time order with the other channel's.
             sel = ch == c
-            if not sel.any():
-                continue
             p, n = self._pn[c]
             out_c, _lvl = filter_edges(
                 self._filters[c], cycles[sel], lvl[sel] ^ self._pol[c], p, n, horizon
