@@ -493,6 +493,8 @@ class Core:
             if self._dirty:
                 self._evaluate(t)
         self.now = until
+        for sync in self._lazy:  # lazily updated state (DMA memory) is current after a run
+            sync(until)
         return until
 
     # ------------------------------------------------------------------ reporting

@@ -77,6 +77,7 @@ class Usart:
         self.tx_dma = tx_dma
         rx_dma.sync = self._sync
         rx_dma.on_change = self._rx_arm
+        core.add_lazy(self._sync)  # DMA memory is current when a handler starts
         self._brr = 16
         self.char_cycles = BITS_PER_CHAR * 16 * apb_div
         self._cr1 = 0
@@ -92,7 +93,7 @@ class Usart:
         self._rx_ptr = 0
         self._rx_last = -1
         self._rx_gen = 0
-        self._idle_decided = -1
+        self._idle_decided = -(1 << 62)  # no idle-line decision yet
         #: Bytes lost because RXNE was still set when they completed.
         self.overruns = 0
         #: Bytes received with a framing error / with noise.
