@@ -4,17 +4,19 @@ Every pose (device time at the end of its step) and every pong (device uptime wh
 received at host time ``h`` gives a sample ``y = h - d`` with ``d`` the device time: the true
 offset plus a delay that is never negative. The smallest ``y`` in each bin of device time lies
 closest to the true offset. The estimate is the line below every per-bin minimum that is
-closest to them on average (the linear programme of Moon, Skelly and Towsley's skew estimator):
-its solution is the edge of the lower convex hull of the minima that spans their mean device
-time. Delayed samples (a stalled reader, a burst of stale bytes) lie above the hull and cannot
-pull the line. Its slope is the drift (the rate error of the device clock seen from the host
-clock), its value the offset; the offset includes the smallest delay the link ever showed (a
-constant the host cannot separate from the offset).
+closest to them on average (the linear programme of Moon, Skelly and Towsley's skew estimator),
+with its slope bounded by :data:`MAX_DRIFT_PPM`: its solution is the edge of the lower convex
+hull of the minima that spans their mean device time, or a hull vertex with the bounding slope.
+Delayed samples lie above the hull and cannot pull the line. A backlog of stale bytes read
+slower than real time after the port opens makes a ramp of falling minima, which the slope bound
+(:data:`MAX_DRIFT_PPM`) and a second fit without the bins far above the first line
+(:data:`OUTLIER_S`) keep from passing for a clock rate. The slope is the drift (the rate error
+of the device clock seen from the host clock), the value the offset; the offset includes the
+smallest delay the link ever showed (a constant the host cannot separate from the offset).
 """
 
 from __future__ import annotations
 
-import itertools
 import threading
 from collections import deque
 from dataclasses import dataclass
@@ -57,6 +59,11 @@ class ClockEstimate:
 
 #: Shortest device-time span over which a drift is estimated, s (below it: offset only).
 MIN_SPAN_S = 1.0
+#: Largest clock rate difference believed, ppm: crystals are within about ±100 ppm, so two of
+#: them differ by far less than this.
+MAX_DRIFT_PPM = 500.0
+#: A bin minimum this far above the fitted line is a stale backlog, not a delay sample, s.
+OUTLIER_S = 0.05
 
 
 def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
@@ -64,7 +71,12 @@ def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float
 
 
 def _hull_slope(points: list[tuple[float, float]]) -> float:
-    """Slope of the lower-hull edge of ``points`` (sorted by x) that spans their mean x."""
+    """Slope of the line under ``points`` (sorted by x) that is highest at their mean x.
+
+    The objective ``min_i(y_i - b x_i) + b * mean_x`` is concave in the slope ``b`` and
+    piecewise linear with breaks at the lower hull's edge slopes, so its maximum over the
+    allowed slopes (within ±MAX_DRIFT_PPM) is at one of those slopes or at a bound.
+    """
     hull: list[tuple[float, float]] = []
     for p in points:
         while len(hull) >= 2 and _cross(hull[-2], hull[-1], p) <= 0:
@@ -72,12 +84,15 @@ def _hull_slope(points: list[tuple[float, float]]) -> float:
         hull.append(p)
     if len(hull) < 2:
         return 0.0
-    mean_x = sum(p[0] for p in points) / len(points)
-    for a, b in itertools.pairwise(hull):
-        if b[0] >= mean_x:
-            return (b[1] - a[1]) / (b[0] - a[0])
-    a, b = hull[-2], hull[-1]
-    return (b[1] - a[1]) / (b[0] - a[0])
+    bound = MAX_DRIFT_PPM * 1e-6
+    hx = np.array([p[0] for p in hull])
+    hy = np.array([p[1] for p in hull])
+    slopes = np.diff(hy) / np.diff(hx)
+    candidates = np.concatenate((np.clip(slopes, -bound, bound), [-bound, 0.0, bound]))
+    mean_x = float(np.mean([p[0] for p in points]))
+    # The lowest line of slope b under every point touches the hull: a minimum over vertices.
+    values = (hy[None, :] - candidates[:, None] * hx[None, :]).min(axis=1) + candidates * mean_x
+    return float(candidates[int(np.argmax(values))])
 
 
 class ClockMapper:
@@ -132,9 +147,19 @@ class ClockMapper:
         d = np.array([p[0] for p in points])
         y = np.array([p[1] for p in points])
         span = float(d[-1] - d[0])
-        slope = _hull_slope(points) if span >= MIN_SPAN_S else 0.0
-        resid = y - slope * d
-        offset = float(resid.min())
+        keep = np.ones(len(points), dtype=bool)
+        for _ in range(3):
+            kept = keep.nonzero()[0]
+            kept_span = float(d[kept[-1]] - d[kept[0]])
+            fit = [points[i] for i in kept]
+            slope = _hull_slope(fit) if kept_span >= MIN_SPAN_S else 0.0
+            resid = y - slope * d
+            offset = float(resid[keep].min())
+            new_keep = resid - offset <= OUTLIER_S
+            if new_keep.sum() < 2 or np.array_equal(new_keep, keep):
+                break
+            keep = new_keep
+        resid = resid[keep]
         est = ClockEstimate(
             offset_s=offset,
             drift_ppm=slope * 1e6,

@@ -40,3 +40,22 @@ def test_empty_and_reset() -> None:
     assert est is not None and est.offset_s == pytest.approx(4.0) and est.drift_ppm == 0.0
     mapper.reset()
     assert mapper.estimate() is None
+
+
+def test_a_stale_backlog_at_open_does_not_pass_for_drift() -> None:
+    """10 s of buffered poses read in 0.7 s after the port opens, then a live stream."""
+    rng = np.random.Generator(np.random.PCG64(3))
+    offset = 500.0
+    mapper = ClockMapper()
+    backlog = np.arange(0, 10_000_000, 1000)  # device µs, made before the host was there
+    read_at = offset + 10.0 + np.linspace(0.0, 0.7, backlog.size)  # drained at ~14 kHz
+    for d, h in zip(backlog.tolist(), read_at.tolist(), strict=True):
+        mapper.add(int(d), float(h))
+    live = np.arange(10_700_000, 16_000_000, 1000)
+    delays = 0.0002 + rng.exponential(0.0005, live.size)
+    for d, h in zip(live.tolist(), (offset + live * 1e-6 + delays).tolist(), strict=True):
+        mapper.add(int(d), float(h))
+    est = mapper.estimate()
+    assert est is not None
+    assert abs(est.drift_ppm) < 20.0
+    assert est.offset_s == pytest.approx(offset + 0.0002, abs=1e-3)
