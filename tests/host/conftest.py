@@ -14,19 +14,13 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from fakedevice import FakeDevice, make_link
-
-#: Links a fake board can appear on, with the pose rate used there (slcan's ASCII is slow).
-LINKS = {"pty": 500.0, "tcp": 500.0, "can-virtual": 500.0, "slcan": 200.0}
-SERIAL_LINKS = ("pty", "tcp")
-VANISHING_LINKS = ("pty", "tcp", "slcan")
+from host_bench import LINKS, SERIAL_LINKS, Bench, start_fake
 
 
 def _fds() -> dict[int, str]:
@@ -56,24 +50,6 @@ def no_leaks() -> Iterator[None]:
             break
         time.sleep(0.01)
     pytest.fail(f"leaked threads {[t.name for t in new_threads]}, open fds {new_fds}")
-
-
-@dataclass
-class Bench:
-    """A device under test: its URL, and the fake board behind it (None for an external one)."""
-
-    kind: str
-    url: str
-    fake: FakeDevice | None
-
-    @property
-    def is_can(self) -> bool:
-        return self.url.startswith("can://")
-
-
-def start_fake(kind: str, **options: object) -> FakeDevice:
-    options.setdefault("rate_hz", LINKS[kind])
-    return FakeDevice(make_link(kind), **options)  # type: ignore[arg-type]
 
 
 def _bench_params() -> list[str]:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Bench, start_fake
+from host_bench import Bench, start_fake
 
 from protocol import PARAMS_BY_NAME, StreamDecoder
 from tools.cli import main

@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 
 import pytest
-from conftest import Bench, start_fake
+from host_bench import Bench, start_fake
 
 import host
 from protocol import PROTOCOL_MAJOR, DeviceState, ErrorCode, StatusFlag

@@ -6,7 +6,7 @@ import itertools
 import time
 
 import pytest
-from conftest import VANISHING_LINKS, start_fake
+from host_bench import VANISHING_LINKS, start_fake
 
 import host
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from conftest import Bench, start_fake
+from host_bench import Bench, start_fake
 
 import host
 from host._record import CSV_COLUMNS

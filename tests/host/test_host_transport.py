@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import Bench
+from host_bench import Bench
 
 import host
 from host._link import PosePart
