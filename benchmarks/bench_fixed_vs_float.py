@@ -16,6 +16,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 from firmware_model.firmware import (
+    EXAMPLE_CALIBRATION,
     METHODS,
     FixedOdometry,
     Motion,
@@ -25,26 +26,8 @@ from firmware_model.firmware import (
     make_run,
 )
 
-Q30 = 1 << 30
 #: A non-trivial calibration: scales, alpha, wheel offsets, centre, gyro scale and bias.
-CALIBRATED = {
-    "counts_per_rev_x": 8192,
-    "counts_per_rev_y": 8000,
-    "wheel_diameter_x_m": 35012,
-    "wheel_diameter_y_m": 34987,
-    "dir_y": -1,
-    "k_x": round(1.0123 * Q30),
-    "k_y": round(0.9871 * Q30),
-    "alpha_rad": 10821,
-    "x_wheel_offset_m": 123456,
-    "y_wheel_offset_m": -87654,
-    "centre_x_m": 150000,
-    "centre_y_m": -40000,
-    "pose_point": 1,
-    "gyro_scale": round(1.0021 * Q30),
-    "gyro_bias_radps": 12345,
-    "bias_time_ms": 0,
-}
+CALIBRATED = EXAMPLE_CALIBRATION
 POSITION_LIMIT_M = 1e-5
 HEADING_LIMIT_RAD = 1e-6
 

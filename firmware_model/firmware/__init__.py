@@ -91,6 +91,7 @@ from firmware_model.firmware._qformat import (
 )
 from firmware_model.firmware._reference import ReferenceOdometry
 from firmware_model.firmware._synth import (
+    EXAMPLE_CALIBRATION,
     Comparison,
     Motion,
     Run,
@@ -106,6 +107,7 @@ from firmware_model.firmware._vectors import read as read_vectors
 from firmware_model.firmware._vectors import write as write_vectors
 
 __all__ = [
+    "EXAMPLE_CALIBRATION",
     "FRAME_SIZE",
     "HEADER",
     "ILLEGAL",

@@ -19,6 +19,29 @@ from firmware_model.firmware._config import OdometryConfig
 from firmware_model.firmware._odometry import FixedOdometry
 from firmware_model.firmware._reference import ReferenceOdometry
 
+_Q30 = 1 << 30
+
+#: A non-trivial calibration (raw parameters) used by the tests, vectors and benchmark: both
+#: scales, alpha, both wheel offsets, the centre (reported), gyro scale and bias, dir_y -1.
+EXAMPLE_CALIBRATION: dict[str, int] = {
+    "counts_per_rev_x": 8192,
+    "counts_per_rev_y": 8000,
+    "wheel_diameter_x_m": 35012,
+    "wheel_diameter_y_m": 34987,
+    "dir_y": -1,
+    "k_x": round(1.0123 * _Q30),
+    "k_y": round(0.9871 * _Q30),
+    "alpha_rad": 10821,
+    "x_wheel_offset_m": 123456,
+    "y_wheel_offset_m": -87654,
+    "centre_x_m": 150000,
+    "centre_y_m": -40000,
+    "pose_point": 1,
+    "gyro_scale": round(1.0021 * _Q30),
+    "gyro_bias_radps": 12345,
+    "bias_time_ms": 0,
+}
+
 
 @dataclass(frozen=True)
 class Motion:

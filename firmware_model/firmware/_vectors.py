@@ -28,7 +28,7 @@ from firmware_model.firmware._gyro import GyroFrame, GyroReceiver, encode_frame
 from firmware_model.firmware._intmath import wrap_i64
 from firmware_model.firmware._odometry import FixedOdometry
 from firmware_model.firmware._qformat import Q_FORMATS, ROUNDING, constants, f32_to_ba64
-from firmware_model.firmware._synth import Motion, Sensors, make_run
+from firmware_model.firmware._synth import EXAMPLE_CALIBRATION, Motion, Sensors, make_run
 from firmware_model.firmware._trig import SIN_TABLE_Q62, sin_cos_q62
 
 FORMAT = "opws-firmware-vectors"
@@ -69,25 +69,7 @@ _CASES: tuple[tuple[str, str, dict[str, int], float, Motion, Sensors, str], ...]
     (
         "midpoint_calibrated_centre",
         "midpoint, robot centre, k_x/k_y, alpha, wheel offsets, gyro scale and bias, dir_y -1",
-        {
-            "integration": 1,
-            "pose_point": 1,
-            "counts_per_rev_x": 8192,
-            "counts_per_rev_y": 8000,
-            "wheel_diameter_x_m": 35012,
-            "wheel_diameter_y_m": 34987,
-            "dir_y": -1,
-            "k_x": round(1.0123 * _Q30),
-            "k_y": round(0.9871 * _Q30),
-            "alpha_rad": 10821,
-            "x_wheel_offset_m": 123456,
-            "y_wheel_offset_m": -87654,
-            "centre_x_m": 150000,
-            "centre_y_m": -40000,
-            "gyro_scale": round(1.0021 * _Q30),
-            "gyro_bias_radps": 12345,
-            "bias_time_ms": 0,
-        },
+        {**EXAMPLE_CALIBRATION, "integration": 1},
         5.0,
         Motion(speed_mps=1.5, spin_radps=2.0),
         Sensors(
