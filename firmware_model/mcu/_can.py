@@ -243,9 +243,10 @@ class BxCan:
         """Pick a bit timing giving exactly ``bitrate`` with a sample point near 87.5 %."""
         pclk = self._core.hclk_hz // self._apb_div
         for tq in range(25, 7, -1):
-            if pclk % (bitrate * tq) == 0 and pclk // (bitrate * tq) <= 1024:
-                bs2 = max(1, min(8, (tq + 4) // 8))
-                self.set_bit_timing(pclk // (bitrate * tq), tq - 1 - bs2, bs2)
+            bs2 = max(1, min(8, (tq + 4) // 8))
+            bs1 = tq - 1 - bs2
+            if pclk % (bitrate * tq) == 0 and pclk // (bitrate * tq) <= 1024 and bs1 <= 16:
+                self.set_bit_timing(pclk // (bitrate * tq), bs1, bs2)
                 return
         raise ValueError(f"{self.name}: no bit timing gives exactly {bitrate} bit/s")
 

@@ -234,7 +234,12 @@ def test_dma_complete_flag_when_the_last_byte_enters_dr() -> None:
     u.cr1 = CR1_UE | CR1_TE
     u.cr3 = CR3_DMAT
     u.tx_dma.configure_interrupts(complete=True)
-    mcu.nvic.set_handler(Irq.DMA1_STREAM6, lambda: u.tx_dma.clear_flags(FLAG_TCIF) or 20, 4)
+
+    def on_dma() -> int:
+        u.tx_dma.clear_flags(FLAG_TCIF)
+        return 20
+
+    mcu.nvic.set_handler(Irq.DMA1_STREAM6, on_dma, 4)
     mcu.run_until(500)
     u.start_tx_dma(bytes(8))
     mcu.run_until(500 + 9 * c)
