@@ -107,6 +107,27 @@ def filter_edges(
     A transition of the open run is final when its cycle is at most ``horizon`` (no edge can
     come before it any more); later ones stay tentative (see :func:`tentative`).
     """
+    a = cycles // period + 1  # first sample that sees each edge
+    if a.size and a[0] - state.start >= n and (a.size == 1 or int(np.diff(a).min()) >= n):
+        # Fast path: no pulse shorter than the filter. Every run qualifies N - 1 samples
+        # after it starts; the last, open one only if that is before the horizon.
+        last_final = (int(a[-1]) + n - 1) * period <= horizon
+        k = a.size if last_final else a.size - 1
+        out = (a[:k] + (n - 1)) * period
+        lv_out = levels[:k]
+        if state.level != state.out:
+            out = np.concatenate(([(state.start + n - 1) * period], out))
+            lv_out = np.concatenate(([state.level], lv_out))
+        if k:
+            state.out = int(levels[k - 1])
+        elif state.level != state.out:
+            state.out = state.level
+        can_vanish = int(a[-1]) * period > horizon
+        prev = int(a[-2]) if a.size >= 2 else state.start
+        state.level = int(levels[-1])
+        state.start = int(a[-1])
+        state.prev_start = prev if can_vanish else state.start
+        return out, lv_out
     big = np.int64(1) << 62
     if state.prev_start < state.start:
         head_s = [state.prev_start, state.start]
@@ -114,7 +135,7 @@ def filter_edges(
     else:
         head_s = [state.start]
         head_l = [state.level]
-    starts = np.concatenate((head_s, cycles // period + 1))
+    starts = np.concatenate((head_s, a))
     lv = np.concatenate((head_l, levels))
     ends = np.concatenate((starts[1:], [big]))
     keep = starts < ends

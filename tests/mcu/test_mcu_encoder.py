@@ -71,9 +71,9 @@ def reference(
 
 
 def random_inputs(
-    rng: np.random.Generator, n: int, max_gap: int
+    rng: np.random.Generator, n: int, max_gap: int, min_gap: int = 1
 ) -> tuple[NDArray[np.int64], NDArray[np.uint8], NDArray[np.uint8]]:
-    cyc = 10 + np.cumsum(rng.integers(1, max_gap, n)).astype(np.int64)
+    cyc = 10 + np.cumsum(rng.integers(min_gap, max_gap, n)).astype(np.int64)
     pins = rng.integers(2, 4, n).astype(np.uint8)  # TIM3: CH1 = pin 2, CH2 = pin 3
     lv = np.zeros(n, np.uint8)
     state = {2: 0, 3: 0}
@@ -83,13 +83,15 @@ def random_inputs(
     return cyc, pins, lv
 
 
+@pytest.mark.parametrize("clean", [False, True])
 @pytest.mark.parametrize("n_chunks", [1, 9, 500])
 @pytest.mark.parametrize(
     ("icf", "sms", "seed"), [(0, 3, 1), (3, 3, 2), (3, 1, 3), (5, 2, 4), (12, 3, 5), (14, 3, 6)]
 )
 def test_filter_and_counting_match_a_sample_by_sample_reference(
-    icf: int, sms: int, seed: int, n_chunks: int
+    icf: int, sms: int, seed: int, n_chunks: int, clean: bool
 ) -> None:
+    """Glitchy inputs, and clean ones (every pulse outlasts the filter: its fast path)."""
     rng = np.random.Generator(np.random.PCG64(seed))
     _div, n_samples, _dts = FILTER_TABLE[icf]
     mcu = Mcu()
@@ -99,7 +101,9 @@ def test_filter_and_counting_match_a_sample_by_sample_reference(
     period = tim.filter_setting(1)[0]
     assert tim.filter_setting(1)[1] == n_samples
     # Pulses from 1 cycle to a few times the filter length: many are glitches.
-    cyc, pins, lv = random_inputs(rng, 1500, 3 * period * n_samples)
+    span = period * n_samples
+    low = span + 2 * period if clean else 1
+    cyc, pins, lv = random_inputs(rng, 1500, max(3 * span, 2 * low), low)
     end = int(cyc[-1]) + 4 * period * n_samples
     reads = [*sorted(rng.integers(1, end, 60).tolist()), end]
     chunks = np.array_split(np.arange(cyc.size), n_chunks)
