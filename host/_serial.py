@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import select
+import time
 
 import serial
 
@@ -13,6 +15,12 @@ from host._url import DeviceUrl
 from host.errors import LinkLostError, PortOpenError, UrlError
 
 DEFAULT_BAUDRATE = 921_600
+#: Longest time spent discarding bytes a tty held before it was opened, s.
+_STALE_LIMIT_S = 0.25
+#: A read shorter than this after opening means the backlog is drained, bytes.
+_STALE_READ = 1024
+#: No byte for this long after opening means there is no backlog, s.
+_STALE_QUIET_S = 0.002
 
 
 class SerialTransport(Transport):
@@ -43,6 +51,31 @@ class SerialTransport(Transport):
             self._fd = self._port.fd  # a POSIX tty: wait with select ourselves
         self._timeout: float | None = 0
         self._decoder = SerialLinkDecoder()
+        self.stale_bytes = 0
+        if self._fd is not None:
+            self._drop_stale()
+
+    def _drop_stale(self) -> None:
+        """Discard what a tty buffered before we opened it (pyserial flushes only part of it).
+
+        A backlog (a pty whose writer went on while nobody read, a USB adapter's buffer) is
+        the past: poses the user never asked for, and bytes that would delay the handshake's
+        reply. It comes in full reads; the live stream comes in small ones. Reading stops at the
+        first read shorter than :data:`_STALE_READ`, a quiet :data:`_STALE_QUIET_S`, or after
+        :data:`_STALE_LIMIT_S`; the bytes are counted in ``stats()["stale_bytes"]``.
+        """
+        assert self._fd is not None
+        deadline = time.monotonic() + _STALE_LIMIT_S
+        try:
+            while time.monotonic() < deadline:
+                if not select.select([self._fd], [], [], _STALE_QUIET_S)[0]:
+                    break
+                data = os.read(self._fd, 65536)
+                self.stale_bytes += len(data)
+                if len(data) < _STALE_READ:
+                    break
+        except OSError:
+            pass  # a vanished port shows on the first real read
 
     def _recv_internal(self, timeout: float) -> list[Item]:
         port = self._port
@@ -80,4 +113,6 @@ class SerialTransport(Transport):
             self._port.close()  # errors: the port is gone already
 
     def stats(self) -> dict[str, int]:
-        return self._decoder.stats()
+        out = self._decoder.stats()
+        out["stale_bytes"] = self.stale_bytes
+        return out

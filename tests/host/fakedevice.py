@@ -120,7 +120,7 @@ class _PtyPort:
         if self.master is None:
             return
         view = memoryview(data)
-        deadline = time.monotonic() + 0.005
+        deadline = time.monotonic() + 0.002
         while view:
             try:
                 n = os.write(self.master, view)
@@ -328,6 +328,9 @@ class SlcanPtyLink(Link):
 # The board
 # ------------------------------------------------------------------------------------------
 
+#: Steps the board may fall behind before it stops sending the stream for them.
+_MAX_BEHIND = 50
+
 
 @dataclass
 class Faults:
@@ -464,7 +467,7 @@ class FakeDevice:
     def _uptime_us(self, now: float) -> int:
         return self._t0_us + round((now - self._start) * 1e6)
 
-    def _step(self, now: float) -> None:
+    def _step(self, now: float, send: bool = True) -> None:
         """Advance one ΔT and stream the pose if the divider says so."""
         step_us = self.config[1]
         dt = step_us * 1e-6
@@ -477,11 +480,14 @@ class FakeDevice:
         self._t_us = self._t_us + step_us
         divider = self.config[22]
         if divider and self._seq % divider == 0:
-            self._send_pose(now, speed, omega)
+            if send:
+                self._send_pose(now, speed, omega)
+            else:
+                self._flags |= StatusFlag.TX_OVERFLOW
 
     def _send_pose(self, now: float, speed: float, omega: float) -> None:
         status = self._status(now)
-        self._flags &= ~StatusFlag.POSE_SET
+        self._flags &= ~(StatusFlag.POSE_SET | StatusFlag.TX_OVERFLOW)
         if self.faults.drop_poses:
             self.faults.drop_poses -= 1
             self.poses_dropped += 1
@@ -666,11 +672,13 @@ class FakeDevice:
                     if message(req.type).direction == "to_device":
                         self._handle(req, now)
                 step_s = self.config[1] * 1e-6
-                n = 0
+                behind = int((now - self._next_step) / step_s)
                 while self._next_step + step_s <= now:
                     self._next_step += step_s
-                    self._step(now)
-                    n += 1
+                    # Far behind (a link that would not take the bytes): compute the steps but
+                    # send nothing for them, as a firmware with a full TX buffer would.
+                    self._step(now, send=behind <= _MAX_BEHIND)
+                    behind -= 1
                 self._flush_replies(now)
 
 
