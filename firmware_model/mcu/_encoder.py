@@ -123,10 +123,10 @@ def filter_edges(
         elif state.level != state.out:
             state.out = state.level
         can_vanish = int(a[-1]) * period > horizon
-        prev = int(a[-2]) if a.size >= 2 else state.start
+        before_last = int(a[-2]) if a.size >= 2 else state.start
         state.level = int(levels[-1])
         state.start = int(a[-1])
-        state.prev_start = prev if can_vanish else state.start
+        state.prev_start = before_last if can_vanish else state.start
         return out, lv_out
     big = np.int64(1) << 62
     if state.prev_start < state.start:
