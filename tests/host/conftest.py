@@ -100,3 +100,26 @@ def pty_fake() -> Iterator[Bench]:
         yield Bench("pty", fake.url, fake)
     finally:
         fake.stop()
+
+
+@pytest.fixture(params=[*LINKS, "replay"])
+def stream_bench(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Bench]:
+    """Every stream source: the live links and a raw capture replayed through ``file://``."""
+    if request.param != "replay":
+        fake = start_fake(request.param)
+        try:
+            yield Bench(request.param, fake.url, fake)
+        finally:
+            fake.stop()
+        return
+    import host
+
+    capture = tmp_path / "capture.bin"
+    fake = start_fake("pty")
+    try:
+        with host.Device(fake.url) as dev, host.open_recorder(str(capture), "raw", dev):
+            dev.wait_pose()
+            time.sleep(0.3)
+    finally:
+        fake.stop()
+    yield Bench("replay", f"file://{capture}?timing=fast", None)

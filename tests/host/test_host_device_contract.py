@@ -361,3 +361,18 @@ def test_can_base_identifier_from_the_url() -> None:
             host.Device(fake.url.split("?")[0], timeout=0.05, retries=0)
     finally:
         fake.stop()
+
+
+def test_stream_contract_on_every_source(stream_bench: Bench) -> None:
+    """Live links and a replayed capture give the same kind of stream."""
+    with host.Device(stream_bench.url) as dev:
+        with dev.poses(timeout=3.0) as sub:
+            poses = [sub.get() for _ in range(40)]
+        stats = dev.stats()
+    seqs = [p.seq for p in poses]
+    strides = {b - a for a, b in itertools.pairwise(seqs)}
+    assert len(strides) == 1 and min(strides) > 0, f"not continuous: {seqs}"
+    steps = {b.t_device_us - a.t_device_us for a, b in itertools.pairwise(poses)}
+    assert len(steps) == 1 and min(steps) > 0
+    assert stats.duplicates == 0 and stats.poses_lost == 0 and stats.crc_errors == 0
+    assert all(p.state in DeviceState for p in poses)
