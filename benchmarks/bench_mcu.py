@@ -9,7 +9,8 @@ window by window (1 ms and 10 ms windows) as the rig does. Configurations:
 - ``exti+rxne``: the same with an RXNE interrupt per gyro byte;
 - ``timer``: the encoders counted by TIM2/TIM3 in encoder mode (no edge interrupt).
 
-Prints wall time, events per second and the real-time factor (simulated / wall time).
+Prints wall time (best of three runs), events per second and the real-time factor (simulated
+time / wall time).
 Run: ``python benchmarks/bench_mcu.py``.
 """
 
@@ -38,6 +39,7 @@ from firmware_model.mcu import (
 )
 
 HZ = 168_000_000
+REPEATS = 3
 EDGES_PER_S = 150_000
 SECONDS = 1
 
@@ -196,6 +198,10 @@ def run(mode: str, window_ms: int, fast: bool, inputs: tuple) -> dict[str, Any]:
     }
 
 
+def _wall(r: dict[str, Any]) -> float:
+    return float(r["wall_s"])
+
+
 def main() -> int:
     inputs = make_inputs(1)
     print(f"one simulated second, {EDGES_PER_S} edges/s, 1 kHz TIM6, 1 kHz 36-byte frames")
@@ -212,7 +218,8 @@ def main() -> int:
         ("timer", 1, True),
         ("timer", 10, True),
     ):
-        r = run(mode, window, fast, inputs)
+        # Best of three: the machine is shared, the minimum is the model's own cost.
+        r = min((run(mode, window, fast, inputs) for _ in range(REPEATS)), key=_wall)
         results[(mode, window, fast)] = r
         print(
             f"{mode:<11}{window:>5}ms{'fast' if fast else 'scalar':>8}{r['wall_s']:>9.3f}"
