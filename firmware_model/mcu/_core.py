@@ -266,7 +266,10 @@ class Core:
     def _start(self, t: int) -> None:
         """The entry to ``_target`` completes: its handler runs now."""
         exc = self._target
-        req = self._pending.pop(exc)
+        req = self._pending.pop(exc, None)
+        if req is None or not self._enabled[exc]:
+            self._target_vanished(t, exc, req)
+            return
         frame = _Frame(exc, self._prio[exc], t)
         self._stack.append(frame)
         self._phase = BODY
@@ -301,6 +304,16 @@ class Core:
         else:
             self._resolve_deferred(frame)
             self._cpu_next = t + self._next_checkpoint(frame)
+
+    def _target_vanished(self, t: int, exc: int, req: int | None) -> None:
+        """The entry completed but its interrupt was cleared or disabled meanwhile (only
+        possible from outside a handler): unstack, as the exception return would."""
+        if req is not None:
+            self._pending[exc] = req  # disabled, still pending
+        self._phase = EXIT
+        self._exit_exc = exc
+        self._cpu_next = t + EXIT_CYCLES
+        self._dirty = True
 
     def _resolve_deferred(self, frame: _Frame) -> None:
         assert frame.deferred is not None
@@ -450,6 +463,8 @@ class Core:
             raise McuHalted(f"the MCU halted at cycle {self.halt_cycle}: {self.halted}")
         if isinstance(until, bool) or not isinstance(until, int):
             raise ValueError(f"expected an integer cycle, got {until!r}")
+        if until >= NEVER:
+            raise ValueError(f"cycle {until} is beyond the model's time range")
         if until < self.now:
             raise ValueError(f"cannot run back to cycle {until}: now is {self.now}")
         heap = self._heap

@@ -12,7 +12,7 @@ from firmware_model.mcu._clock import ClockTree
 from firmware_model.mcu._core import NEVER, Core, Handler
 from firmware_model.mcu._dma import DmaStream
 from firmware_model.mcu._encoder import EncoderTimer
-from firmware_model.mcu._errors import ScheduleError
+from firmware_model.mcu._errors import McuError, ScheduleError
 from firmware_model.mcu._flash import Flash, FlashLayout
 from firmware_model.mcu._gpio import Exti, Gpio
 from firmware_model.mcu._irq import Irq, irq_name
@@ -216,15 +216,26 @@ class Mcu:
         return self._core.run(self._core.now + cycles)
 
     def run_until_idle(self, limit: int | None = None) -> int:
-        """Run until the CPU next goes back to sleep (or ``limit``); returns that cycle.
+        """Run until the CPU next goes back to sleep; returns that cycle.
 
-        Returns at once if the CPU is asleep with nothing to take.
+        Returns at once if the CPU is asleep with nothing it can take.
+
+        Args:
+            limit: give up at this cycle (default: one simulated second from now).
+
+        Raises:
+            McuError: the CPU was still busy at ``limit``.
         """
         core = self._core
-        if core._cpu_next == NEVER and not core._dirty:
+        if core._cpu_next == NEVER and not any(
+            core._enabled[e] and core._prio[e] < core._mask for e in core._pending
+        ):
             return core.now
-        until = NEVER if limit is None else limit
-        return core.run(until, stop_on_sleep=True)
+        until = core.now + core.hclk_hz if limit is None else limit
+        stop = core.run(until, stop_on_sleep=True)
+        if core._cpu_next != NEVER and core.halted is None:
+            raise McuError(f"run_until_idle: the CPU was still busy at cycle {until}")
+        return stop
 
     # ------------------------------------------------------------------- faults
     def power_cut(self, cycle: int) -> None:

@@ -14,6 +14,7 @@ from firmware_model.mcu import (
     Irq,
     Mcu,
     McuConfig,
+    McuError,
     TraceKind,
     assert_span,
     expect_cycles,
@@ -293,3 +294,33 @@ def test_software_pending_from_a_handler_runs_after_it() -> None:
     mcu.run_until(3000)
     assert handler_spans(mcu.trace, Irq.TIM6_DAC) == [(2012, 2112)]
     assert handler_spans(mcu.trace, Irq.PENDSV) == [(2118, 2618)]
+
+
+def test_run_until_idle_gives_up_on_a_handler_that_never_ends() -> None:
+    mcu = Mcu()
+    mcu.tim6.configure(psc=0, arr=99)
+    mcu.tim6.dier = 1
+    mcu.nvic.set_handler(Irq.TIM6_DAC, lambda: 50, priority=1)  # never clears UIF
+    mcu.tim6.start()
+    mcu.run_until(201)
+    with pytest.raises(McuError, match="still busy"):
+        mcu.run_until_idle(limit=10_000)
+    assert mcu.now == 10_000
+
+
+def test_run_until_idle_returns_at_once_when_nothing_can_run() -> None:
+    mcu = Mcu()
+    mcu.nvic.set_handler(Irq.TIM3, lambda: 5, priority=2, enable=False)
+    mcu.nvic.set_pending(Irq.TIM3)
+    assert mcu.run_until_idle() == 0
+
+
+def test_interrupt_cleared_during_its_entry_is_not_taken() -> None:
+    mcu = Mcu(McuConfig(trace=True))
+    mcu.nvic.set_handler(Irq.TIM3, lambda: 5, priority=2)
+    mcu.nvic.set_pending(Irq.TIM3)
+    mcu.run_until(6)  # in the middle of the 12-cycle entry
+    mcu.nvic.clear_pending(Irq.TIM3)
+    mcu.run_until(100)
+    assert handler_spans(mcu.trace, Irq.TIM3) == []
+    assert mcu.stats().busy_cycles == 12 + 10
