@@ -17,7 +17,7 @@ from host._pose import DeviceInfo, LinkEvent, Pose
 from host._stats import FAULT_KEYS, DeviceStats
 from host._stream import StreamAssembler
 from host._subscription import _END, PoseSubscription
-from host._transport import Tap, Transport, open_transport
+from host._transport import Received, Tap, Transport, open_transport
 from host._url import DeviceUrl, parse_url
 from host.errors import (
     CommandsUnavailableError,
@@ -130,9 +130,8 @@ class Device:
         self._taps: list[Tap] = []
         self._latest: Pose | None = None
         self._rx_times: deque[tuple[float, int]] = deque(maxlen=4096)  # (host s, device µs)
-        self._counters = dict.fromkeys(
-            ("disconnects", "reconnects", "unmatched_replies", "callback_errors"), 0
-        )
+        counters = ("disconnects", "reconnects", "unmatched_replies", "callback_errors")
+        self._counters = dict.fromkeys((*counters, "internal_errors"), 0)
         self._link_base: dict[str, int] = {}
         self._last_rtt_s: float | None = None
         self._link_up = threading.Event()
@@ -311,6 +310,7 @@ class Device:
                 reconnects=self._counters["reconnects"],
                 unmatched_replies=self._counters["unmatched_replies"],
                 callback_errors=self._counters["callback_errors"],
+                internal_errors=self._counters["internal_errors"],
                 rate_hz=rate,
                 last_pose_age_s=None if latest is None else now - latest.t_host_s,
                 last_rtt_s=self._last_rtt_s,
@@ -443,7 +443,11 @@ class Device:
         return t1 - t0
 
     def get_info(self) -> DeviceInfo:
-        """Ask the device for its identity and versions (does not check them)."""
+        """Ask the device for its identity and versions.
+
+        ``self.info`` is updated when the device speaks our major protocol version (the
+        handshake refuses one that does not).
+        """
         t0 = time.monotonic()
         reply = self.request("get_info")
         info = DeviceInfo.from_fields(reply.fields)
@@ -451,6 +455,8 @@ class Device:
             self._assembler.anchor(info.uptime_us, (t0 + time.monotonic()) / 2)
             if info.step_us:
                 self._assembler.step_us = info.step_us
+        if info.protocol_major == PROTOCOL_MAJOR and self.info is not None:
+            self.info = info
         return info
 
     def set_pose(self, x_m: float, y_m: float, heading_rad: float) -> None:
@@ -584,21 +590,28 @@ class Device:
                 if not (self.reconnect and self._reopen()):
                     return
                 continue
-            poses: list[Pose] = []
-            with self._lock:
-                if rx is not None:
-                    for item in rx.items:
-                        if isinstance(item, Frame):
-                            self._on_frame(item)
-                        else:
-                            poses += self._assembler.feed(item, rx.t_host_s)
-                poses += self._assembler.flush_due(time.monotonic())
-                restarted, self._assembler.restarted = self._assembler.restarted, 0
-            if restarted:
-                self.clock_mapper.reset()
-                self._emit(LinkEvent("restarted", time.monotonic(), "device restarted"))
-            self._deliver(poses)
-            self._expire_requests()
+            try:
+                self._process(rx)
+            except Exception:  # a bug of ours must not silently stop the stream
+                self._counters["internal_errors"] += 1
+                log.exception("%s: error while processing received data", self.url.text)
+
+    def _process(self, rx: Received | None) -> None:
+        poses: list[Pose] = []
+        with self._lock:
+            if rx is not None:
+                for item in rx.items:
+                    if isinstance(item, Frame):
+                        self._on_frame(item)
+                    else:
+                        poses += self._assembler.feed(item, rx.t_host_s)
+            poses += self._assembler.flush_due(time.monotonic())
+            restarted, self._assembler.restarted = self._assembler.restarted, 0
+        if restarted:
+            self.clock_mapper.reset()
+            self._emit(LinkEvent("restarted", time.monotonic(), "device restarted"))
+        self._deliver(poses)
+        self._expire_requests()
 
     def _deliver(self, poses: list[Pose]) -> None:
         for pose in poses:

@@ -26,6 +26,7 @@ class DeviceStats:
         reconnects: times the port was opened again.
         unmatched_replies: replies that matched no outstanding request (late or foreign).
         callback_errors: exceptions raised by user callbacks (logged, never propagated).
+        internal_errors: exceptions inside the reader's processing (logged; a bug: report it).
         rate_hz: rate of the poses received in the last second, by their device times, Hz.
         last_pose_age_s: time since the last pose arrived, s (``None`` before the first).
         last_rtt_s: round-trip time of the last ping, s (``None`` before the first).
@@ -47,6 +48,7 @@ class DeviceStats:
     reconnects: int
     unmatched_replies: int
     callback_errors: int
+    internal_errors: int
     rate_hz: float
     last_pose_age_s: float | None
     last_rtt_s: float | None
