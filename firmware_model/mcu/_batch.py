@@ -89,6 +89,9 @@ class ExtiBatchPath:
         self._table: tuple[NDArray[np.bool_], Any, int] = (np.zeros(16, bool), None, -1)
         self._pending: list[tuple[Any, ...]] = []
         self._pending_n = 0
+        self._plan: _Plan | None = None
+        self._guess_version = 0
+        self._last_costs = self._guess
         #: Edges served by the fast path, and windows it served.
         self.edges = 0
         self.windows = 0
@@ -131,65 +134,129 @@ class ExtiBatchPath:
             return False
         tcyc = exti._tcyc
         i1 = int(tcyc.searchsorted(limit))
-        if i1 - ptr < self.min_edges:
+        if i1 - ptr < self.min_edges or exti._pr:
             return False
         ok, obj, _prio = self._line_table()
         if obj is None:
             return False
-        r = tcyc[ptr:i1]
-        lines = exti._tline[ptr:i1]
+        plan = self._plan_for(ptr, ok)
+        if plan is None:
+            return False
+        a = ptr - plan.base
+        b = int(plan.sched.period_end.searchsorted(min(limit, plan.cap)))
+        if b - a < self.min_edges:
+            self._skip_until = limit
+            return False
+        win = plan.sched.window(a, b)
+        r, lines, exc = plan.r[a:b], plan.lines[a:b], plan.exc[a:b]
+        if self._serve(win, r, lines, exc, plan.guess[a:b], obj, ptr, 0):
+            return True
+        # A guessed cost was wrong: the plan is stale. Iterate on every edge before the limit
+        # (with other costs a busy period may reach edges past this window).
+        self._plan = None
+        limit = min(limit, plan.cap)
+        j = a + int(plan.r[a:].searchsorted(limit))
+        return self._iterate(ptr, plan.r[a:j], plan.lines[a:j], plan.exc[a:j], limit, obj)
+
+    def _plan_for(self, ptr: int, ok: NDArray[np.bool_]) -> _Plan | None:
+        """The schedule of every buffered edge from ``ptr`` on, computed once and reused by
+        the following windows while it stays valid (same edges, configuration, guesses, and a
+        busy period starting at ``ptr``)."""
+        exti = self._exti
+        key = (self._core.version, exti.rebuilds, self._guess_version)
+        plan = self._plan
+        if plan is not None and plan.key == key and plan.base <= ptr < plan.base + plan.r.size:
+            k = ptr - plan.base
+            if k == 0 or plan.sched.period_end[k - 1] <= plan.r[k]:
+                return plan
+        r = exti._tcyc[ptr:]
+        lines = exti._tline[ptr:]
+        cap = NEVER
         good = ok[lines]
         if not good.all():
             bad = int(np.argmin(good))
-            limit = int(r[bad])
-            r = r[:bad]
-            lines = lines[:bad]
             if bad < self.min_edges:
-                return False
+                return None
+            cap = int(r[bad])
+            r, lines = r[:bad], lines[:bad]
         exc = self._line_exc[lines]
+        guess = self._guess[lines]
+        plan = _Plan(key, ptr, cap, r, lines, exc, guess, _schedule(r, exc, guess, NEVER))
+        self._plan = plan
+        return plan
+
+    def _iterate(
+        self,
+        ptr: int,
+        r: NDArray[np.int64],
+        lines: NDArray[np.int64],
+        exc: NDArray[np.int64],
+        limit: int,
+        obj: Any,
+    ) -> bool:
+        """Speculate on one window until the guessed costs are the returned ones."""
         guess = self._guess[lines]
         for rnd in range(self.max_rounds):
             sched = _schedule(r, exc, guess, limit)
-            m = sched.accepted
-            if m < self.min_edges:
+            if sched.accepted < self.min_edges:
                 self._skip_until = limit
                 return False
-            if sched.lost is None:
-                order = None
-                starts = sched.start[:m]
-                irqs = exc[:m] - 16
-                expect = guess[:m]
-            else:
-                handled = np.flatnonzero(~sched.lost[:m])
-                order = handled[np.argsort(sched.start[handled], kind="stable")]
-                starts = sched.start[order]
-                irqs = exc[order] - 16
-                expect = guess[order]
-            # Every start follows its own edge, so each read has an edge before it.
-            g = self._gpio
-            idr = g._idr[g._cyc.searchsorted(starts) - 1]
-            snapshot = obj.save()
-            costs = np.asarray(obj.run_batch(irqs, idr, starts), dtype=np.int64)
-            if costs.shape != starts.shape:
-                raise HandlerError("batch handler returned bad costs: expected one per run")
-            if np.array_equal(costs, expect):
-                if rnd:
-                    self._remember(lines, order, costs, m)
-                self._commit(sched, r, lines, exc, order, starts, costs, m)
-                exti._tptr = ptr + m
-                n = len(exti._tcyc_l)
-                exti.next_cycle = exti._tcyc_l[ptr + m] if ptr + m < n else NEVER
+            if self._serve(sched, r, lines, exc, guess, obj, ptr, rnd):
                 return True
-            obj.restore(snapshot)
-            if costs.min() < 1:
-                raise HandlerError("batch handler returned a cost below 1 cycle")
-            guess = guess.copy()
-            if order is None:
-                guess[:m] = costs
-            else:
-                guess[order] = costs
+            guess = self._last_costs
         self.fallbacks += 1
         self._skip_until = int(r[-1]) + 1
+        return False
+
+    def _serve(
+        self,
+        sched: _Schedule,
+        r: NDArray[np.int64],
+        lines: NDArray[np.int64],
+        exc: NDArray[np.int64],
+        guess: NDArray[np.int64],
+        obj: Any,
+        ptr: int,
+        rnd: int,
+    ) -> bool:
+        """Run the firmware's batch form on the accepted edges; commit if costs match."""
+        m = sched.accepted
+        if sched.lost is None:
+            order = None
+            starts = sched.start[:m]
+            irqs = exc[:m] - 16
+            expect = guess[:m]
+        else:
+            handled = np.flatnonzero(~sched.lost[:m])
+            order = handled[np.argsort(sched.start[handled], kind="stable")]
+            starts = sched.start[order]
+            irqs = exc[order] - 16
+            expect = guess[order]
+        # Every start follows its own edge, so each read has an edge before it.
+        g = self._gpio
+        idr = g._idr[g._cyc.searchsorted(starts) - 1]
+        snapshot = obj.save()
+        costs = np.asarray(obj.run_batch(irqs, idr, starts), dtype=np.int64)
+        if costs.shape != starts.shape:
+            raise HandlerError("batch handler returned bad costs: expected one per run")
+        if np.array_equal(costs, expect):
+            if rnd:
+                self._remember(lines, order, costs, m)
+            self._commit(sched, r, lines, exc, order, starts, costs, m)
+            exti = self._exti
+            exti._tptr = ptr + m
+            n = len(exti._tcyc_l)
+            exti.next_cycle = exti._tcyc_l[ptr + m] if ptr + m < n else NEVER
+            return True
+        obj.restore(snapshot)
+        if costs.min() < 1:
+            raise HandlerError("batch handler returned a cost below 1 cycle")
+        nxt = guess.copy()
+        if order is None:
+            nxt[:m] = costs
+        else:
+            nxt[order] = costs
+        self._last_costs = nxt
         return False
 
     def _remember(
@@ -204,6 +271,7 @@ class ExtiBatchPath:
         rev = seq[::-1]
         uniq, first = np.unique(rev, return_index=True)
         self._guess[uniq] = costs[::-1][first]
+        self._guess_version += 1
 
     def _commit(
         self,
@@ -316,6 +384,32 @@ class ExtiBatchPath:
         self._core.trace.extend(rec for *_k, rec in recs)
 
 
+class _Plan:
+    """A schedule of the buffered edges from ``base`` on, with its inputs."""
+
+    __slots__ = ("base", "cap", "exc", "guess", "key", "lines", "r", "sched")
+
+    def __init__(
+        self,
+        key: tuple[int, int, int],
+        base: int,
+        cap: int,
+        r: NDArray[np.int64],
+        lines: NDArray[np.int64],
+        exc: NDArray[np.int64],
+        guess: NDArray[np.int64],
+        sched: _Schedule,
+    ) -> None:
+        self.key = key
+        self.base = base
+        self.cap = cap  # the first edge the fast path cannot serve (a limit for windows)
+        self.r = r
+        self.lines = lines
+        self.exc = exc
+        self.guess = guess
+        self.sched = sched
+
+
 class _Schedule:
     """The exact schedule of a window of EXTI requests at one priority level.
 
@@ -323,7 +417,7 @@ class _Schedule:
     overhead 12 + 10, no edge lost).
     """
 
-    __slots__ = ("accepted", "lost", "ovh_in", "ovh_out", "period_end", "start")
+    __slots__ = ("accepted", "clustered", "lost", "ovh_in", "ovh_out", "period_end", "start")
 
     def __init__(self, start: NDArray[np.int64]) -> None:
         self.start = start
@@ -331,7 +425,20 @@ class _Schedule:
         self.ovh_in: NDArray[np.int64] = start
         self.ovh_out: NDArray[np.int64] = start
         self.period_end = start  # cycle each request's busy period ends (CPU asleep again)
+        self.clustered: NDArray[np.int64] | None = None  # prefix count of clustered edges
         self.accepted = 0
+
+    def window(self, a: int, b: int) -> _Schedule:
+        """The requests ``a .. b-1`` (whole busy periods) as a schedule of their own."""
+        w = _Schedule(self.start[a:b])
+        w.period_end = self.period_end[a:b]
+        w.accepted = b - a
+        cl = self.clustered
+        if self.lost is not None and cl is not None and cl[b] != cl[a]:
+            w.lost = self.lost[a:b]
+            w.ovh_in = self.ovh_in[a:b]
+            w.ovh_out = self.ovh_out[a:b]
+        return w
 
 
 def _schedule(
@@ -355,6 +462,7 @@ def _schedule(
     s.ovh_in = np.full(n, ENTRY_CYCLES, np.int64)
     s.ovh_out = np.full(n, EXIT_CYCLES, np.int64)
     period_end = busy_end
+    clustered = np.zeros(n + 1, np.int64)
     free = 0
     r_l = r.tolist()
     exc_l = exc.tolist()
@@ -364,7 +472,9 @@ def _schedule(
             continue
         j, f = _cluster(k, r_l, exc_l, cost_l, s)
         period_end[k:j] = f
+        clustered[k + 1 : j + 1] = 1
         free = j
+    s.clustered = np.cumsum(clustered)
     s.accepted = int(period_end.searchsorted(limit))
     return s
 

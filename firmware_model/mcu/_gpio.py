@@ -197,6 +197,7 @@ class Exti:
         self._lost_edges = [0] * N_PINS
         self._requests = [0] * N_PINS
         self.batch_path: ExtiBatchPath | None = None
+        self.rebuilds = 0  # bumped whenever the trigger stream is recomputed
 
     @property
     def lost_edges(self) -> list[int]:
@@ -292,6 +293,7 @@ class Exti:
     def rebuild(self, from_cycle: int) -> None:
         """Recompute the trigger stream for buffered edges at ``from_cycle`` or later."""
         g = self._gpio
+        self.rebuilds += 1
         k0 = int(np.searchsorted(g._cyc, from_cycle, "left"))
         sel = self._imr & np.where(g._lvl[k0:] == 1, self._rtsr, self._ftsr)
         trig = k0 + np.flatnonzero((sel >> g._line[k0:]) & 1)
