@@ -294,6 +294,14 @@ class Exti:
         """Recompute the trigger stream for buffered edges at ``from_cycle`` or later."""
         g = self._gpio
         self.rebuilds += 1
+        if not self._imr:  # no line unmasked (e.g. encoders counted by timers): no events
+            self._tcyc = np.zeros(0, np.int64)
+            self._tline = np.zeros(0, np.int64)
+            self._tcyc_l = []
+            self._tline_l = []
+            self._tptr = 0
+            self.next_cycle = NEVER
+            return
         k0 = int(np.searchsorted(g._cyc, from_cycle, "left"))
         sel = self._imr & np.where(g._lvl[k0:] == 1, self._rtsr, self._ftsr)
         trig = k0 + np.flatnonzero((sel >> g._line[k0:]) & 1)
