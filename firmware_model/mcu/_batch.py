@@ -98,16 +98,13 @@ class ExtiBatchPath:
         self.fallbacks = 0
 
     def _line_table(self) -> tuple[NDArray[np.bool_], Any, int]:
-        """Which lines can be batched now, their common batch object and priority."""
+        """Which lines can be batched now, their common batch object and priority (the caller
+        checks that no EXTI pending bit is set)."""
         core = self._core
         if core.version != self._table_version:
             self._table = self._build_table()
             self._table_version = core.version
-        ok, obj, prio = self._table
-        pr = self._exti._pr
-        if pr:
-            ok = ok & ~((pr >> np.arange(16)) & 1).astype(bool)
-        return ok, obj, prio
+        return self._table
 
     def _build_table(self) -> tuple[NDArray[np.bool_], Any, int]:
         core = self._core

@@ -100,10 +100,11 @@ def filter_edges(
     period: int,
     n: int,
     horizon: int,
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+) -> NDArray[np.int64]:
     """Run one channel's filter over new real edges (levels alternate, start != state.level).
 
-    Returns the filtered transitions that are final (cycle, new level); ``state`` is updated.
+    Returns the cycles of the filtered transitions that are final (each toggles the output);
+    ``state`` is updated.
     A transition of the open run is final when its cycle is at most ``horizon`` (no edge can
     come before it any more); later ones stay tentative (see :func:`tentative`).
     """
@@ -114,10 +115,8 @@ def filter_edges(
         last_final = (int(a[-1]) + n - 1) * period <= horizon
         k = a.size if last_final else a.size - 1
         out = (a[:k] + (n - 1)) * period
-        lv_out = levels[:k]
         if state.level != state.out:
             out = np.concatenate(([(state.start + n - 1) * period], out))
-            lv_out = np.concatenate(([state.level], lv_out))
         if k:
             state.out = int(levels[k - 1])
         elif state.level != state.out:
@@ -127,7 +126,7 @@ def filter_edges(
         state.level = int(levels[-1])
         state.start = int(a[-1])
         state.prev_start = before_last if can_vanish else state.start
-        return out, lv_out
+        return out
     big = np.int64(1) << 62
     if state.prev_start < state.start:
         head_s = [state.prev_start, state.start]
@@ -151,7 +150,6 @@ def filter_edges(
     prev = np.concatenate(([state.out], ql[:-1]))
     change = ql != prev
     out_cyc = qs[change] * period
-    out_lvl = ql[change]
     if ql.size:
         state.out = int(ql[-1])
     state.level = int(rl[-1])
@@ -160,7 +158,7 @@ def filter_edges(
     # edge may then come before that sample); only then is the run before it still needed.
     can_vanish = rs.size >= 2 and int(rs[-1]) * period > horizon
     state.prev_start = int(rs[-2]) if can_vanish else state.start
-    return out_cyc, out_lvl
+    return out_cyc
 
 
 def tentative(state: FilterState, period: int, n: int) -> int:
@@ -363,7 +361,7 @@ class EncoderTimer:
             # horizon, and must then be stored in time order with the other channel's.
             sel = ch == c
             p, n = self._pn[c]
-            out_c, _lvl = filter_edges(
+            out_c = filter_edges(
                 self._filters[c], cycles[sel], lvl[sel] ^ self._pol[c], p, n, horizon
             )
             parts_c.append(out_c)
