@@ -109,22 +109,28 @@ def crc15(value: int, nbits: int) -> int:
     return crc
 
 
+def _stuff_bits(last: int, run: int, value: int, nbits: int) -> tuple[int, int, int]:
+    """Feed ``nbits`` bits of ``value`` (MSB first) to the stuffing state ``(last bit, run
+    length)``; returns the new state and the stuff bits inserted. ``run == 0``: no bit yet."""
+    stuffed = 0
+    for i in range(nbits - 1, -1, -1):
+        bit = (value >> i) & 1
+        if bit == last and run > 0:
+            run += 1
+            if run == 5:  # five equal bits: the complement is inserted, starting a new run
+                stuffed += 1
+                last, run = 1 - bit, 1
+        else:
+            last, run = bit, 1
+    return last, run, stuffed
+
+
 def _stuff_table() -> list[tuple[int, int]]:
     """(state, byte) -> (new state, stuff bits); state = last bit * 5 + run length (0..4)."""
     out = []
     for state in range(10):
         for byte in range(256):
-            last, run = divmod(state, 5)
-            stuffed = 0
-            for i in range(7, -1, -1):
-                bit = (byte >> i) & 1
-                if bit == last and run > 0:
-                    run += 1
-                    if run == 5:
-                        stuffed += 1
-                        last, run = 1 - bit, 1
-                else:
-                    last, run = bit, 1
+            last, run, stuffed = _stuff_bits(*divmod(state, 5), byte, 8)
             out.append((last * 5 + run, stuffed))
     return out
 
@@ -134,21 +140,10 @@ _STUFF = _stuff_table()
 
 def stuff_bit_count(value: int, nbits: int) -> int:
     """Stuff bits a transmitter inserts in the ``nbits``-bit stream ``value`` (MSB first)."""
-    state = 0  # no bit yet
-    stuffed = 0
     head = nbits % 8
-    last, run = 0, 0
-    for i in range(nbits - 1, nbits - 1 - head, -1):
-        bit = (value >> i) & 1
-        if bit == last and run > 0:
-            run += 1
-            if run == 5:
-                stuffed += 1
-                last, run = 1 - bit, 1
-        else:
-            last, run = bit, 1
-    state = last * 5 + run if run else 0
     body = nbits - head
+    last, run, stuffed = _stuff_bits(0, 0, value >> body, head)
+    state = last * 5 + run
     for byte in (value & ((1 << body) - 1)).to_bytes(body // 8, "big"):
         state, n = _STUFF[state * 256 + byte]
         stuffed += n
