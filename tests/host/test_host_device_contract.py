@@ -203,9 +203,11 @@ def test_velocity_and_raw_are_attached_to_their_pose(bench: Bench) -> None:
         dev.set_stream(divider, ["pose", "velocity", "raw"])
         try:
             with dev.poses(timeout=2.0) as sub:
-                next(sub)  # the first may predate the new content
+                # Poses in flight while the content changed may lack the new parts.
+                _first(sub, lambda p: p.velocity is not None and p.raw is not None)
+                incomplete = dev.stats().incomplete
                 poses = [sub.get() for _ in range(20)]
-            assert dev.stats().incomplete == 0 or bench.fake is None
+            assert dev.stats().incomplete == incomplete or bench.fake is None
         finally:
             dev.set_stream(divider, content)
     for p in poses:
