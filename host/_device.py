@@ -49,6 +49,7 @@ class _Request:
     event: threading.Event = field(default_factory=threading.Event)
     reply: Frame | None = None
     callback: Callable[[Frame], None] | None = None
+    on_ack: Callable[[], list[Pose]] | None = None  # run by the reader, in order, at the ACK
     expires: float = 0.0
 
 
@@ -123,6 +124,7 @@ class Device:
         self._assembler = StreamAssembler(hold_s=hold_s)
         self.clock_mapper = ClockMapper()
         self._requests: dict[int, _Request] = {}
+        self._ack_poses: list[Pose] = []
         self._next_seq = random.Random().randrange(256)  # no seq reuse across sessions
         self._subs: list[PoseSubscription[Any]] = []
         self._callbacks: list[PoseCallback] = []
@@ -332,6 +334,7 @@ class Device:
         timeout: float | None = None,
         retries: int | None = None,
         param_id: int | None = None,
+        on_ack: Callable[[], list[Pose]] | None = None,
     ) -> Frame:
         """Send a request and wait for its reply (ACK, NACK or the data reply).
 
@@ -352,7 +355,7 @@ class Device:
             raise CommandsUnavailableError(f"{self.url.text}: a replay carries no commands")
         wait = self.timeout if timeout is None else timeout
         attempts = 1 + (self.retries if retries is None else retries)
-        req = _Request(name, msg.type_id, frozenset(msg.replies), param_id)
+        req = _Request(name, msg.type_id, frozenset(msg.replies), param_id, on_ack=on_ack)
         link_error: TransportError | None = None
         try:
             for attempt in range(attempts):
@@ -476,14 +479,18 @@ class Device:
                 valid = ", ".join(k.name.lower() for k in ResetKind)
                 raise ValueError(f"reset kind: expected {valid}, got {kind!r}") from None
         kind = ResetKind(kind)
-        self.request("reset", {"kind": int(kind)})
         if kind is ResetKind.REBOOT:
-            self.clock_mapper.reset()
-            with self._lock:
-                poses = self._assembler.restart()
-            self._deliver(poses)
-        elif kind is ResetKind.DEFAULTS:
+            # Counting starts afresh exactly at the ACK, before any pose of the new boot is
+            # seen (the reader runs this in stream order).
+            self.request("reset", {"kind": int(kind)}, on_ack=self._restart_stream)
+            return
+        self.request("reset", {"kind": int(kind)})
+        if kind is ResetKind.DEFAULTS:
             self._read_stream_config()
+
+    def _restart_stream(self) -> list[Pose]:
+        self.clock_mapper.reset()
+        return self._assembler.restart()
 
     def get_config_raw(self, name: str | int) -> int:
         """Raw value of one parameter."""
@@ -603,6 +610,9 @@ class Device:
                 for item in rx.items:
                     if isinstance(item, Frame):
                         self._on_frame(item)
+                        if self._ack_poses:
+                            poses += self._ack_poses
+                            self._ack_poses = []
                     else:
                         poses += self._assembler.feed(item, rx.t_host_s)
             poses += self._assembler.flush_due(time.monotonic())
@@ -667,6 +677,8 @@ class Device:
         ):
             self._counters["unmatched_replies"] += 1
             return
+        if frame.type == "ack" and req.on_ack is not None:
+            self._ack_poses += req.on_ack()
         req.reply = frame
         req.event.set()
         if req.callback is not None:

@@ -15,6 +15,8 @@ from host._url import DeviceUrl
 from host.errors import LinkLostError, PortOpenError, UrlError
 
 DEFAULT_BAUDRATE = 921_600
+#: Most bytes taken by one read.
+_READ_SIZE = 65536
 #: Longest time spent discarding bytes a tty held before it was opened, s.
 _STALE_LIMIT_S = 0.25
 #: A read shorter than this after opening means the backlog is drained, bytes.
@@ -26,8 +28,9 @@ _STALE_QUIET_S = 0.002
 class SerialTransport(Transport):
     """A byte-stream link decoded with :class:`protocol.StreamDecoder`.
 
-    On a POSIX device (a tty or pty) the wait is a ``select`` with the exact remaining time;
-    pyserial URL handlers (socket, loop, spy) are read with their timeout set to it.
+    Ports with a file descriptor (a POSIX tty or pty, ``socket://``, ``spy://`` of a tty) are
+    waited on with ``select`` for the exact remaining time and then read without blocking;
+    other pyserial handlers (``loop://``) are read with their timeout set to it.
     """
 
     link = "serial"
@@ -46,13 +49,17 @@ class SerialTransport(Transport):
             raise UrlError(f"{url.text}: {err}") from err
         except (serial.SerialException, OSError) as err:
             raise PortOpenError(f"cannot open {url.text}: {err}") from err
+        # A port with a file descriptor (a POSIX tty, socket://) is waited on with select for
+        # exactly the time left, then read without blocking: one read takes all that is there.
         self._fd: int | None = None
-        if isinstance(self._port, serial.Serial) and hasattr(self._port, "fd"):
-            self._fd = self._port.fd  # a POSIX tty: wait with select ourselves
+        try:
+            self._fd = int(self._port.fileno())
+        except (AttributeError, OSError, ValueError, TypeError, NotImplementedError):
+            self._fd = None  # loop:// and other handlers: read with a timeout instead
         self._timeout: float | None = 0
         self._decoder = SerialLinkDecoder()
         self.stale_bytes = 0
-        if self._fd is not None:
+        if is_path and self._fd is not None:
             self._drop_stale()
 
     def _drop_stale(self) -> None:
@@ -84,7 +91,7 @@ class SerialTransport(Transport):
                 ready, _, _ = select.select([self._fd], [], [], timeout)
                 if not ready:
                     return []
-                data = port.read(max(1, port.in_waiting))
+                data = port.read(_READ_SIZE)
             else:
                 if self._timeout != timeout:
                     port.timeout = timeout
