@@ -1,0 +1,375 @@
+"""The simulated board's host ports: a raw pty, a TCP socket, an slcan adapter on a pty, and a
+python-can virtual bus.
+
+Every port is non-blocking and polled by the bench loop; ``write(..., block=True)`` applies
+back-pressure instead (``--free-run``, where the simulation must not outrun its reader). A port
+can be unplugged and plugged back in: the host sees the device vanish (a pty that disappears, a
+refused connection) and come back under the same name. Servers bind to 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import select
+import socket
+import tempfile
+import tty
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from firmware_model.bench.slcan import SlcanAdapter
+from protocol.can import DEFAULT_BASE_ID
+
+
+@dataclass
+class PortCounters:
+    """Traffic of one port.
+
+    Attributes:
+        bytes_in: bytes (or CAN frames) received from the host.
+        bytes_out: bytes (or CAN frames) delivered towards the host.
+        dropped: output discarded because nobody read it (no client, buffer full, unplugged).
+        connects: host connections seen (TCP) or plug-ins (pty).
+    """
+
+    bytes_in: int = 0
+    bytes_out: int = 0
+    dropped: int = 0
+    connects: int = 0
+
+
+class BytePort(Protocol):
+    """A byte-stream port towards the host (pty or TCP)."""
+
+    url: str
+    counters: PortCounters
+
+    def read(self) -> bytes: ...
+    def write(self, data: bytes, block: bool = False) -> None: ...
+    def fileno(self) -> int | None: ...
+    def unplug(self) -> None: ...
+    def replug(self) -> None: ...
+    def close(self) -> None: ...
+
+
+class FramePort(Protocol):
+    """A CAN port towards the host (slcan adapter or virtual bus)."""
+
+    url: str
+    counters: PortCounters
+
+    def read_frames(self) -> list[tuple[int, bytes]]: ...
+    def write_frames(self, frames: list[tuple[int, bytes]], block: bool = False) -> None: ...
+    def fileno(self) -> int | None: ...
+    def unplug(self) -> None: ...
+    def replug(self) -> None: ...
+    def close(self) -> None: ...
+
+
+class PtyPort:
+    """A pty in raw mode; the host opens ``path``, a symlink to the current pty slave.
+
+    The bench keeps its own slave descriptor open, so a host that closes and reopens the port
+    finds it again; ``unplug`` destroys the pty (the host's reads fail as for a pulled USB
+    adapter) and ``replug`` creates a new one behind the same path.
+    """
+
+    def __init__(self, folder: Path | None = None) -> None:
+        self._folder = Path(folder or tempfile.mkdtemp(prefix="opws-"))
+        self._own_folder = folder is None
+        self.path = self._folder / "board"
+        self.counters = PortCounters()
+        self._master = -1
+        self._slave = -1
+        self.replug()
+
+    @property
+    def url(self) -> str:
+        return str(self.path)
+
+    def fileno(self) -> int | None:
+        return self._master if self._master >= 0 else None
+
+    def replug(self) -> None:
+        if self._master >= 0:
+            return
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        tmp = self._folder / ".board.tmp"
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        os.symlink(os.ttyname(slave), tmp)
+        os.replace(tmp, self.path)
+        self.counters.connects += 1
+
+    def unplug(self) -> None:
+        if self._master < 0:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            self.path.unlink()
+        os.close(self._master)
+        os.close(self._slave)
+        self._master = self._slave = -1
+
+    def read(self) -> bytes:
+        if self._master < 0:
+            return b""
+        try:
+            data = os.read(self._master, 65536)
+        except BlockingIOError:
+            return b""
+        except OSError as err:
+            if err.errno == errno.EIO:
+                return b""
+            raise
+        self.counters.bytes_in += len(data)
+        return data
+
+    def write(self, data: bytes, block: bool = False) -> None:
+        if self._master < 0:
+            self.counters.dropped += len(data)
+            return
+        view = memoryview(data)
+        while view:
+            try:
+                n = os.write(self._master, view)
+            except BlockingIOError:
+                n = 0
+            except OSError as err:
+                if err.errno != errno.EIO:
+                    raise
+                n = 0
+            self.counters.bytes_out += n
+            view = view[n:]
+            if not view:
+                break
+            if not block:
+                self.counters.dropped += len(view)
+                break
+            select.select([], [self._master], [], 0.05)
+
+    def close(self) -> None:
+        self.unplug()
+        if self._own_folder:
+            with contextlib.suppress(OSError):
+                self._folder.rmdir()
+
+
+class TcpPort:
+    """A TCP server on 127.0.0.1 with one host connection at a time (a newer one replaces it).
+
+    ``unplug`` closes the connection and the listening socket, so connects are refused until
+    ``replug`` listens again on the same port.
+    """
+
+    def __init__(self, port: int = 0, host: str = "127.0.0.1") -> None:
+        self._host = host
+        self.port = port
+        self.counters = PortCounters()
+        self._server: socket.socket | None = None
+        self._client: socket.socket | None = None
+        self.replug()
+
+    @property
+    def url(self) -> str:
+        return f"socket://{self._host}:{self.port}"
+
+    def fileno(self) -> int | None:
+        if self._client is not None:
+            return self._client.fileno()
+        return self._server.fileno() if self._server is not None else None
+
+    def replug(self) -> None:
+        if self._server is not None:
+            return
+        server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind((self._host, self.port))
+        server.listen(4)
+        server.setblocking(False)
+        self.port = server.getsockname()[1]
+        self._server = server
+
+    def unplug(self) -> None:
+        self._drop_client()
+        if self._server is not None:
+            self._server.close()
+            self._server = None
+
+    def _drop_client(self) -> None:
+        if self._client is not None:
+            with contextlib.suppress(OSError):
+                self._client.close()
+            self._client = None
+
+    def _accept(self) -> None:
+        if self._server is None:
+            return
+        while True:
+            try:
+                client, _addr = self._server.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            self._drop_client()
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._client = client
+            self.counters.connects += 1
+
+    @property
+    def connected(self) -> bool:
+        self._accept()
+        return self._client is not None
+
+    def wait_for_client(self, timeout_s: float) -> bool:
+        """Block until a host connects (``--free-run`` starts only then)."""
+        if self._server is None:
+            return False
+        select.select([self._server], [], [], timeout_s)
+        return self.connected
+
+    def read(self) -> bytes:
+        self._accept()
+        if self._client is None:
+            return b""
+        try:
+            data = self._client.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            self._drop_client()
+            return b""
+        if not data:
+            self._drop_client()
+        self.counters.bytes_in += len(data)
+        return data
+
+    def write(self, data: bytes, block: bool = False) -> None:
+        self._accept()
+        if self._client is None:
+            self.counters.dropped += len(data)
+            return
+        view = memoryview(data)
+        while view:
+            try:
+                n = self._client.send(view)
+            except (BlockingIOError, InterruptedError):
+                n = 0
+            except OSError:
+                self._drop_client()
+                self.counters.dropped += len(view)
+                return
+            self.counters.bytes_out += n
+            view = view[n:]
+            if not view:
+                break
+            if not block:
+                self.counters.dropped += len(view)
+                break
+            select.select([], [self._client], [], 0.05)
+
+    def close(self) -> None:
+        self.unplug()
+
+
+class SlcanPort:
+    """An slcan USB-CAN adapter on a pty: the host runs python-can's ``slcan`` interface on it."""
+
+    def __init__(self, base: int = DEFAULT_BASE_ID, folder: Path | None = None) -> None:
+        self._pty = PtyPort(folder)
+        self.adapter = SlcanAdapter()
+        self.base = base
+        self.counters = self._pty.counters
+
+    @property
+    def url(self) -> str:
+        return (
+            f"can://slcan{self._pty.path}?bitrate=1000000&base=0x{self.base:03X}&sleep_after_open=0"
+        )
+
+    def fileno(self) -> int | None:
+        return self._pty.fileno()
+
+    def read_frames(self) -> list[tuple[int, bytes]]:
+        data = self._pty.read()
+        if not data:
+            return []
+        reply, frames = self.adapter.feed(data)
+        if reply:
+            self._pty.write(reply)
+        return frames
+
+    def write_frames(self, frames: list[tuple[int, bytes]], block: bool = False) -> None:
+        lines = b"".join(self.adapter.frame_line(can_id, data) for can_id, data in frames)
+        if lines:
+            self._pty.write(lines, block)
+
+    def unplug(self) -> None:
+        self._pty.unplug()
+        self.adapter = SlcanAdapter()  # a replugged adapter starts closed, as after power-up
+
+    def replug(self) -> None:
+        self._pty.replug()
+
+    def close(self) -> None:
+        self._pty.close()
+
+
+class VirtualCanPort:
+    """python-can's in-process virtual bus: for a host in the same process (tests)."""
+
+    def __init__(self, channel: str, base: int = DEFAULT_BASE_ID) -> None:
+        import can
+
+        self._can: Any = can
+        self.channel = channel
+        self.base = base
+        self.counters = PortCounters()
+        self._bus: Any = None
+        self.replug()
+
+    @property
+    def url(self) -> str:
+        return f"can://virtual/{self.channel}?base=0x{self.base:03X}"
+
+    def fileno(self) -> int | None:
+        return None
+
+    def replug(self) -> None:
+        if self._bus is None:
+            self._bus = self._can.Bus(interface="virtual", channel=self.channel)
+
+    def unplug(self) -> None:
+        if self._bus is not None:
+            self._bus.shutdown()
+            self._bus = None
+
+    def read_frames(self) -> list[tuple[int, bytes]]:
+        frames: list[tuple[int, bytes]] = []
+        while self._bus is not None:
+            msg = self._bus.recv(timeout=0)
+            if msg is None:
+                break
+            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+                continue
+            frames.append((msg.arbitration_id, bytes(msg.data)))
+        self.counters.bytes_in += len(frames)
+        return frames
+
+    def write_frames(self, frames: list[tuple[int, bytes]], block: bool = False) -> None:
+        if self._bus is None:
+            self.counters.dropped += len(frames)
+            return
+        for can_id, data in frames:
+            self._bus.send(
+                self._can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
+            )
+        self.counters.bytes_out += len(frames)
+
+    def close(self) -> None:
+        self.unplug()

@@ -1,0 +1,213 @@
+"""The simulation-only side channels of ``opws serve``: drive and truth.
+
+Both are TCP servers on 127.0.0.1 speaking JSON lines (one UTF-8 JSON object per line, LF
+terminated); see ``protocol/PROTOCOL.md`` §12. Nothing received is ever evaluated: a line is
+parsed with ``json.loads``, checked field by field, and refused with an error line otherwise.
+
+- **drive** takes body-velocity commands for the simulated base, so a host-side controller can
+  close the loop: ``{"vx_mps": 0.5, "vy_mps": 0.0, "omega_radps": 0.1}`` (robot centre, body
+  frame) or ``{"release": true}`` (back to the scenario); each is answered with
+  ``{"ok": true, "t_s": ...}`` or ``{"error": "..."}``.
+- **truth** streams ground truth to every connected client: ``{"type": "truth", ...}`` lines at
+  the configured rate and ``{"type": "board", ...}`` lines with the board's CPU load and counters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import select
+import socket
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+MAX_LINE = 4096  # bytes; a longer line is refused and dropped
+#: Accepted magnitude of drive commands (the world's own limits apply on top).
+MAX_SPEED_MPS = 10.0
+MAX_RATE_RADPS = 50.0
+
+
+@dataclass(frozen=True)
+class DriveCommand:
+    """One drive request: a body velocity of the robot centre, or a release."""
+
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+    omega_radps: float = 0.0
+    release: bool = False
+
+
+def parse_drive(line: bytes) -> DriveCommand:
+    """Parse one drive line; ``ValueError`` with a one-line reason otherwise."""
+    try:
+        obj = json.loads(line.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ValueError("not UTF-8 text") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"not JSON: {err.msg}") from None
+    if not isinstance(obj, dict):
+        raise ValueError("not a JSON object")
+    if obj.get("release") is True and set(obj) == {"release"}:
+        return DriveCommand(release=True)
+    allowed = {"vx_mps": MAX_SPEED_MPS, "vy_mps": MAX_SPEED_MPS, "omega_radps": MAX_RATE_RADPS}
+    unknown = sorted(set(obj) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"unknown field {unknown[0]!r}; valid: vx_mps, vy_mps, omega_radps, release"
+        )
+    values: dict[str, float] = {}
+    for name, limit in allowed.items():
+        value = obj.get(name, 0.0)
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise ValueError(f"{name}: expected a number, got {value!r}")
+        if abs(value) > limit:
+            raise ValueError(f"{name}: expected -{limit:g}..{limit:g}, got {value!r}")
+        values[name] = float(value)
+    return DriveCommand(values["vx_mps"], values["vy_mps"], values["omega_radps"])
+
+
+class LineServer:
+    """A TCP server on 127.0.0.1 with any number of JSON-lines clients, polled, non-blocking."""
+
+    def __init__(self, port: int = 0, host: str = "127.0.0.1") -> None:
+        self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._server.bind((host, port))
+        self._server.listen(8)
+        self._server.setblocking(False)
+        self.host = host
+        self.port = self._server.getsockname()[1]
+        self._clients: dict[socket.socket, bytearray] = {}
+        self.lines_refused = 0
+
+    @property
+    def url(self) -> str:
+        return f"tcp://{self.host}:{self.port}"
+
+    @property
+    def clients(self) -> int:
+        return len(self._clients)
+
+    def filenos(self) -> list[int]:
+        return [self._server.fileno(), *(c.fileno() for c in self._clients)]
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._server.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._clients[client] = bytearray()
+
+    def _drop(self, client: socket.socket) -> None:
+        self._clients.pop(client, None)
+        with contextlib.suppress(OSError):
+            client.close()
+
+    def poll_lines(self) -> list[tuple[socket.socket, bytes]]:
+        """Complete lines received from every client since the last poll."""
+        self._accept()
+        lines: list[tuple[socket.socket, bytes]] = []
+        readable = list(self._clients)
+        if readable:
+            readable, _, _ = select.select(readable, [], [], 0)
+        for client in readable:
+            try:
+                data = client.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._drop(client)
+                continue
+            buf = self._clients[client]
+            buf += data
+            while (end := buf.find(b"\n")) >= 0:
+                line = bytes(buf[:end]).strip()
+                del buf[: end + 1]
+                if line:
+                    lines.append((client, line))
+            if len(buf) > MAX_LINE:
+                buf.clear()
+                self.lines_refused += 1
+                self.send(client, {"error": f"line longer than {MAX_LINE} bytes"})
+        return lines
+
+    def send(self, client: socket.socket, obj: dict[str, Any]) -> None:
+        """Send one line to one client; a client that cannot keep up is disconnected."""
+        data = (json.dumps(obj, separators=(",", ":")) + "\n").encode()
+        try:
+            sent = client.send(data)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError:
+            self._drop(client)
+            return
+        if sent != len(data):
+            self._drop(client)  # its buffer is full: it stopped reading
+
+    def broadcast(self, obj: dict[str, Any]) -> None:
+        self._accept()
+        for client in list(self._clients):
+            self.send(client, obj)
+
+    def close(self) -> None:
+        for client in list(self._clients):
+            self._drop(client)
+        self._server.close()
+
+
+class DriveChannel:
+    """Takes drive commands and hands them to ``apply`` (which returns the simulated time)."""
+
+    def __init__(self, apply: Callable[[DriveCommand], float], port: int = 0) -> None:
+        self.server = LineServer(port)
+        self._apply = apply
+        self.commands = 0
+        self.refused = 0
+
+    @property
+    def url(self) -> str:
+        return self.server.url
+
+    def poll(self) -> None:
+        for client, line in self.server.poll_lines():
+            try:
+                command = parse_drive(line)
+                t_s = self._apply(command)
+            except ValueError as err:
+                self.refused += 1
+                self.server.send(client, {"error": str(err)})
+                continue
+            self.commands += 1
+            self.server.send(client, {"ok": True, "t_s": t_s})
+
+    def close(self) -> None:
+        self.server.close()
+
+
+class TruthChannel:
+    """Broadcasts ground truth and board figures to every connected client."""
+
+    def __init__(self, port: int = 0) -> None:
+        self.server = LineServer(port)
+
+    @property
+    def url(self) -> str:
+        return self.server.url
+
+    def publish(self, obj: dict[str, Any]) -> None:
+        self.server.poll_lines()  # accept newcomers, notice departures; truth takes no input
+        self.server.broadcast(obj)
+
+    def close(self) -> None:
+        self.server.close()
