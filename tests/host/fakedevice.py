@@ -697,6 +697,7 @@ def make_link(kind: str) -> Link:
 
 def main() -> None:  # pragma: no cover - manual use
     import argparse
+    import signal
 
     parser = argparse.ArgumentParser(description="run the fake opws board")
     parser.add_argument("kind", choices=["pty", "tcp", "slcan"])
@@ -708,6 +709,11 @@ def main() -> None:  # pragma: no cover - manual use
         content |= StreamContent[name.upper()]
     dev = FakeDevice(make_link(args.kind), rate_hz=args.rate, content=content)
     print(dev.url, flush=True)
+
+    def on_term(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     try:
         while True:
             time.sleep(1)
