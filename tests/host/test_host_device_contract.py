@@ -378,3 +378,19 @@ def test_stream_contract_on_every_source(stream_bench: Bench) -> None:
     assert len(steps) == 1 and min(steps) > 0
     assert stats.duplicates == 0 and stats.poses_lost == 0 and stats.crc_errors == 0
     assert all(p.state in DeviceState for p in poses)
+
+
+def test_a_silent_stream_times_out_the_iterator(bench: Bench) -> None:
+    with host.Device(bench.url) as dev:
+        divider = int(dev.get_config_raw("stream_divider")) or 1
+        content = int(dev.get_config_raw("stream_content"))
+        dev.set_stream(0, content)  # stream off: the device still answers
+        try:
+            time.sleep(0.05)  # let poses already in flight arrive
+            with dev.poses(timeout=0.2) as sub, pytest.raises(host.DeviceTimeoutError) as info:
+                sub.get()
+            assert isinstance(info.value, TimeoutError)
+            assert dev.ping() > 0
+        finally:
+            dev.set_stream(divider, content)
+        assert dev.wait_pose(timeout=2.0).seq > 0
