@@ -63,7 +63,8 @@ class Link:
     def read(self, timeout: float) -> Any:
         raise NotImplementedError
 
-    def write(self, data: Any) -> None:
+    def write(self, data: Any) -> bool | None:
+        """Send ``data``; False when it was dropped (the board flags TX_OVERFLOW)."""
         raise NotImplementedError
 
     def vanish(self) -> None:
@@ -116,9 +117,10 @@ class _PtyPort:
         except OSError:
             return b""
 
-    def write(self, data: bytes) -> None:
+    def write(self, data: bytes) -> bool:
+        """Write ``data``; False when (part of) it was dropped because nobody read."""
         if self.master is None:
-            return
+            return False
         view = memoryview(data)
         deadline = time.monotonic() + 0.002
         while view:
@@ -127,10 +129,11 @@ class _PtyPort:
                 view = view[n:]
             except BlockingIOError:
                 if time.monotonic() > deadline:
-                    return  # nobody reads: the bytes are lost, as on a UART
+                    return False  # nobody reads: the bytes are lost, as on a UART
                 time.sleep(0.0005)
             except OSError:
-                return
+                return False
+        return True
 
 
 class PtyLink(Link):
@@ -145,8 +148,8 @@ class PtyLink(Link):
     def read(self, timeout: float) -> bytes:
         return self.port.read(timeout)
 
-    def write(self, data: bytes) -> None:
-        self.port.write(data)
+    def write(self, data: bytes) -> bool:
+        return self.port.write(data)
 
     def vanish(self) -> None:
         self.port.close()
@@ -549,7 +552,8 @@ class FakeDevice:
         if self._vanished:
             return
         for item in items:
-            self.link.write(item)
+            if self.link.write(item) is False:
+                self._flags |= StatusFlag.TX_OVERFLOW  # reported with the next pose
 
     def _reply(self, name: str, fields: dict[str, Any], req: Frame, now: float) -> None:
         data = encode(name, fields, req.seq)
