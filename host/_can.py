@@ -52,6 +52,12 @@ class CanTransport(Transport):
             self.base = check_base(base)
         except ValueError as err:
             raise UrlError(f"{url.text}: {err}") from err
+        valid = sorted(can.interfaces.VALID_INTERFACES)
+        if url.interface not in valid:
+            raise UrlError(
+                f"{url.text}: unknown python-can interface {url.interface!r}; "
+                f"valid: {', '.join(valid)}"
+            )
         kwargs: dict[str, Any] = {k: _convert(v) for k, v in options.items()}
         # Hardware (or python-can) filtering to our 16 identifiers, standard frames only.
         kwargs["can_filters"] = [{"can_id": self.base, "can_mask": 0x7F0, "extended": False}]

@@ -147,3 +147,8 @@ def test_socketcan_opens_and_closes() -> None:  # pragma: no cover - needs a CAN
     name = _can_interfaces()[0]
     with host.open_transport(f"can://socketcan/{name}") as t:
         assert t.recv(0.05) is None or True  # open, receive with a deadline, close
+
+
+def test_unknown_can_interface_is_a_url_error() -> None:
+    with pytest.raises(host.UrlError, match=r"unknown python-can interface 'nosuch'.*virtual"):
+        host.open_transport("can://nosuch/x")
