@@ -543,17 +543,16 @@ class Device:
         self.request("set_stream", {"divider": divider, "content": value})
         with self._lock:
             if divider:
-                self._assembler.stride = divider
+                self._assembler.divider = divider
             self._assembler.set_content(value, self.link)
 
     def _config_changed(self, p: Param, raw: int) -> None:
         with self._lock:
             if p.name == "stream_divider" and raw:
-                self._assembler.stride = raw
+                self._assembler.divider = raw
             elif p.name == "stream_content":
                 self._assembler.set_content(raw, self.link)
-            elif p.name == "step_us":
-                self._assembler.step_us = raw
+            # step_us takes effect at the next boot; the info read after it updates ΔT.
 
     def _read_stream_config(self) -> None:
         for name in ("stream_divider", "stream_content"):

@@ -88,19 +88,22 @@ def _part_key(part: Part) -> str:
 class StreamAssembler:
     """Turns pose, velocity and raw parts into :class:`~host.Pose` values.
 
+    ``pose_seq`` grows by one per pose the device streams (PROTOCOL.md §8), so every gap is a
+    lost pose whatever the stream divider; the period between poses (ΔT × divider) is needed
+    only to unwrap the 8-bit CAN sequence byte across long gaps.
+
     Args:
-        step_us: the device's dead-reckoning period ΔT, µs (``pose_seq`` grows by one per
-            step); learned from the stream when ``None``.
-        stride: sequence increment between consecutive streamed poses (the stream divider);
-            when ``None`` the first increment seen is taken (and any smaller one later).
+        step_us: the device's dead-reckoning period ΔT, µs.
+        divider: the stream divider (poses every ``divider`` steps).
         hold_s: longest time a pose waits for its velocity/raw parts, s.
     """
 
     def __init__(
-        self, step_us: int | None = None, stride: int | None = None, hold_s: float = 0.003
+        self, step_us: int | None = None, divider: int | None = None, hold_s: float = 0.003
     ) -> None:
         self.step_us = step_us
-        self.stride = None if stride is None else max(1, stride)
+        self.divider = None if divider is None else max(1, divider)
+        self._period_learned_us: int | None = None
         self.hold_s = hold_s
         self.stats = AssemblerStats()
         self.restarted = 0  # restarts not yet reported by the owner
@@ -179,8 +182,8 @@ class StreamAssembler:
         if part.seq_bits >= 32:
             seq = unwrap(part.seq, part.seq_bits, last.seq)
         else:
-            step = self.step_us
-            hint = round(dt_us / step) if step and dt_us > 0 else (self.stride or 1)
+            period = self.period_us
+            hint = round(dt_us / period) if period and dt_us > 0 else 1
             seq = unwrap(part.seq, part.seq_bits, last.seq, hint)
         delta = seq - last.seq
         if dt_us < -RESTART_BACK_US or (delta <= 0 and dt_us > 0):
@@ -197,18 +200,18 @@ class StreamAssembler:
         if delta <= 0:
             self.stats.duplicates += 1
             return out
-        if self.stride is None or delta < self.stride:
-            self.stride = delta
-        if self.step_us is None and dt_us > 0 and delta <= 8:
-            self._learn_step(dt_us, delta)
-        lost = max(0, round(delta / self.stride) - 1)
+        if delta == 1 and dt_us > 0:
+            self._period_learned_us = dt_us
+        lost = delta - 1
         self.stats.lost += lost
         return self._accept(part, seq, t_us, rx, lost)
 
-    def _learn_step(self, dt_us: int, delta: int) -> None:
-        step = round(dt_us / delta)
-        if step > 0:
-            self.step_us = step
+    @property
+    def period_us(self) -> int | None:
+        """Device time between consecutive streamed poses, µs (ΔT × divider, else as seen)."""
+        if self.step_us and self.divider:
+            return self.step_us * self.divider
+        return self._period_learned_us
 
     def _accept(self, part: PosePart, seq: int, t_us: int, rx: float, lost: int) -> list[Pose]:
         out = self._flush()

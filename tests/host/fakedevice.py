@@ -429,7 +429,7 @@ class FakeDevice:
             raise RuntimeError(f"fake device did not {action}")
 
     def next_seq(self) -> int:
-        """pose_seq of the next step."""
+        """pose_seq of the last pose scheduled (the next one gets this + 1)."""
         with self._lock:
             return self._seq
 
@@ -447,6 +447,7 @@ class FakeDevice:
     def _boot(self, now: float) -> None:
         self._start = now
         self._seq = self._seq0
+        self._steps = 0
         self._t_us = self._t0_us
         self._x = self._y = self._h = 0.0
         self._dist = 0.0
@@ -479,10 +480,12 @@ class FakeDevice:
         self._y += speed * math.sin(self._h) * dt
         self._h = math.remainder(self._h + omega * dt, 2 * math.pi)
         self._dist += speed * dt
-        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        self._steps += 1
         self._t_us = self._t_us + step_us
         divider = self.config[22]
-        if divider and self._seq % divider == 0:
+        if divider and self._steps % divider == 0:
+            # pose_seq counts the poses scheduled (PROTOCOL.md §8): a gap is always a loss.
+            self._seq = (self._seq + 1) & 0xFFFFFFFF
             if send:
                 self._send_pose(now, speed, omega)
             else:

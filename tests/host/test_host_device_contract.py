@@ -49,14 +49,13 @@ def test_handshake_reports_a_compatible_device(bench: Bench) -> None:
 
 def test_stream_is_continuous_and_in_si_units(bench: Bench) -> None:
     with host.Device(bench.url) as dev:
+        divider = int(dev.get_config_raw("stream_divider"))
         poses = _collect(dev, 40)
         stats = dev.stats()
     assert dev.info is not None
     seqs = [p.seq for p in poses]
-    steps = {b - a for a, b in itertools.pairwise(seqs)}
-    assert len(steps) == 1, f"sequence not continuous: {seqs}"
-    (stride,) = steps
-    assert stride > 0
+    assert {b - a for a, b in itertools.pairwise(seqs)} == {1}, f"sequence not continuous: {seqs}"
+    stride = divider  # steps between two streamed poses
     times = [p.t_device_us for p in poses]
     assert {b - a for a, b in itertools.pairwise(times)} == {stride * dev.info.step_us}
     assert all(b.t_host_s >= a.t_host_s for a, b in itertools.pairwise(poses))
@@ -372,8 +371,7 @@ def test_stream_contract_on_every_source(stream_bench: Bench) -> None:
             poses = [sub.get() for _ in range(40)]
         stats = dev.stats()
     seqs = [p.seq for p in poses]
-    strides = {b - a for a, b in itertools.pairwise(seqs)}
-    assert len(strides) == 1 and min(strides) > 0, f"not continuous: {seqs}"
+    assert {b - a for a, b in itertools.pairwise(seqs)} == {1}, f"not continuous: {seqs}"
     steps = {b.t_device_us - a.t_device_us for a, b in itertools.pairwise(poses)}
     assert len(steps) == 1 and min(steps) > 0
     assert stats.duplicates == 0 and stats.poses_lost == 0 and stats.crc_errors == 0

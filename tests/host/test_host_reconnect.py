@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import time
 
 import pytest
@@ -44,10 +43,9 @@ def test_vanished_port_is_reconnected_and_the_gap_reported(kind: str) -> None:
     poses = [i for i in items if isinstance(i, host.Pose)]
     seqs = [p.seq for p in poses]
     assert seqs == sorted(set(seqs)), "a pose was duplicated or reordered"
-    # Independent count: every step of the stride between the first and last pose delivered
-    # that is missing from the delivered set was lost, and exactly those were reported.
-    stride = min(b - a for a, b in itertools.pairwise(seqs))
-    expected = set(range(seqs[0], seqs[-1] + 1, stride))
+    # Independent count: pose_seq is +1 per streamed pose, so every number between the first
+    # and last pose delivered that is missing was lost, and exactly those were reported.
+    expected = set(range(seqs[0], seqs[-1] + 1))
     missing = len(expected - set(seqs))
     assert missing > 0
     assert sum(p.lost_before for p in poses) == missing
