@@ -17,6 +17,12 @@ Main-loop pieces: :class:`OdometryConfig` / :func:`derive` (configuration -> int
 the flash record (:func:`encode_slot`, :func:`load`, :func:`plan_save`), the stream message
 fields (:func:`pose_fields`, :func:`velocity_fields`, :func:`raw_fields`).
 
+The device (on :class:`firmware_model.mcu.Mcu`): :class:`Firmware` (boot, state machine, the
+handlers, stream and commands; docs/firmware.md), :class:`BoardOptions` (build options), and its
+parts: :class:`RequestParser`, :class:`ConfigStore`, :class:`SerialTx`, :class:`CanTx`,
+:class:`ExtiEncoders` (with the EXTI fast path's batch form), :class:`TimerEncoders`,
+:class:`GyroInput`; declared handler costs in :mod:`~firmware_model.firmware.device_costs`.
+
 Verification: :class:`ReferenceOdometry` (float64, same algorithm), :func:`make_run` /
 :func:`compare` (synthetic inputs, fixed-versus-float), and the golden vectors
 (:func:`generate_vectors`, :func:`check_vectors`, ``opws vectors``).
@@ -32,8 +38,16 @@ Example::
 from __future__ import annotations
 
 from firmware_model.firmware import _costs as costs
+from firmware_model.firmware import _devcosts as device_costs
+from firmware_model.firmware._board import (
+    DEFAULT_DEVICE_ID,
+    FW_VERSION,
+    IRQ_PRIORITIES,
+    BoardOptions,
+)
 from firmware_model.firmware._config import METHODS, Derived, OdometryConfig, derive, wheel_constant
 from firmware_model.firmware._crc import crc32_mpeg2
+from firmware_model.firmware._device import CORE_PARAMS, DeviceCounters, Firmware
 from firmware_model.firmware._encoder import (
     ILLEGAL,
     QUAD_TABLE,
@@ -68,6 +82,7 @@ from firmware_model.firmware._gyro import (
     decode_frame,
     encode_frame,
 )
+from firmware_model.firmware._inputs import ExtiEncoders, GyroInput, TimerEncoders
 from firmware_model.firmware._messages import pose_fields, raw_fields, velocity_fields
 from firmware_model.firmware._odometry import (
     MAX_COUNTS_PER_STEP,
@@ -90,6 +105,8 @@ from firmware_model.firmware._qformat import (
     q24_to_um,
 )
 from firmware_model.firmware._reference import ReferenceOdometry
+from firmware_model.firmware._reqparser import ParserCounters, RawFrame, RequestParser
+from firmware_model.firmware._store import ConfigStore, StoreCounters
 from firmware_model.firmware._synth import (
     EXAMPLE_CALIBRATION,
     Comparison,
@@ -101,16 +118,23 @@ from firmware_model.firmware._synth import (
     pose_si,
 )
 from firmware_model.firmware._trig import SIN_TABLE_Q62, sin_cos_q62
+from firmware_model.firmware._txlink import CanTx, SerialTx, TxCounters
 from firmware_model.firmware._vectors import check as check_vectors
 from firmware_model.firmware._vectors import generate as generate_vectors
 from firmware_model.firmware._vectors import read as read_vectors
 from firmware_model.firmware._vectors import write as write_vectors
+from firmware_model.firmware._wire import HDLC_TABLE, crc32_hdlc
 
 __all__ = [
+    "CORE_PARAMS",
+    "DEFAULT_DEVICE_ID",
     "EXAMPLE_CALIBRATION",
     "FRAME_SIZE",
+    "FW_VERSION",
+    "HDLC_TABLE",
     "HEADER",
     "ILLEGAL",
+    "IRQ_PRIORITIES",
     "MAX_COUNTS_PER_STEP",
     "METHODS",
     "QUAD_TABLE",
@@ -120,29 +144,43 @@ __all__ = [
     "SLOT_SIZE",
     "BiasState",
     "BiasStatus",
+    "BoardOptions",
+    "CanTx",
     "Comparison",
+    "ConfigStore",
     "Derived",
+    "DeviceCounters",
+    "ExtiEncoders",
+    "Firmware",
     "FirmwareError",
     "FixedOdometry",
     "FixedPointOverflowError",
     "FrameFault",
     "GyroCounters",
     "GyroFrame",
+    "GyroInput",
     "GyroReceiver",
     "InternalState",
     "Loaded",
     "Motion",
     "OdometryConfig",
+    "ParserCounters",
     "PoseRaw",
     "QFormat",
     "QuadratureDecoder",
+    "RawFrame",
     "RawTotals",
     "ReferenceOdometry",
+    "RequestParser",
     "Run",
     "SavePlan",
     "Sensors",
+    "SerialTx",
     "SlotRecord",
+    "StoreCounters",
+    "TimerEncoders",
     "TimerUnwrapper",
+    "TxCounters",
     "VectorFormatError",
     "VectorMismatchError",
     "VelocityRaw",
@@ -152,10 +190,12 @@ __all__ = [
     "compare",
     "constants",
     "costs",
+    "crc32_hdlc",
     "crc32_mpeg2",
     "decode_frame",
     "decode_slot",
     "derive",
+    "device_costs",
     "encode_frame",
     "encode_slot",
     "f32_to_ba64",

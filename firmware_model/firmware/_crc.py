@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+import crcmod.predefined
+
 POLY = 0x04C11DB7
 INIT = 0xFFFFFFFF
 
@@ -37,3 +39,8 @@ def crc32_mpeg2(data: Iterable[int], crc: int = INIT) -> int:
     for byte in data:
         crc = ((crc << 8) & 0xFFFFFFFF) ^ table[((crc >> 24) ^ byte) & 0xFF]
     return crc
+
+
+#: The same CRC (initial register 0xFFFFFFFF) computed by crcmod's C extension: the model's
+#: speed-up for whole frames; the C port uses :func:`crc32_mpeg2`'s table loop or the CRC unit.
+crc32_mpeg2_fast = crcmod.predefined.mkCrcFun("crc-32-mpeg")

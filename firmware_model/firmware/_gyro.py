@@ -31,7 +31,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 from firmware_model.firmware import _costs
-from firmware_model.firmware._crc import INIT, TABLE, crc32_mpeg2
+from firmware_model.firmware._crc import INIT, TABLE, crc32_mpeg2, crc32_mpeg2_fast
 from firmware_model.firmware._qformat import f32_to_ba64
 from protocol.catalogue import StatusFlag
 
@@ -225,12 +225,34 @@ class GyroReceiver:
         """DMA + IDLE-line handler path: take a received chunk; return the cycles this took.
 
         Gives exactly the frames, counters and flags that feeding the bytes one by one gives.
+        A whole frame that starts where the parser is hunting, and whose CRC is right, is taken
+        in one piece (the same state changes and costs as 36 single bytes; the CRC is computed
+        by :func:`crc32_mpeg2_fast`, the same function in C): the simulation's speed-up, not a
+        different algorithm.
         """
+        data = bytes(data)
         hunted = self._hunted
         extra = 0
         consume = self._consume
-        for byte in bytes(data):
-            extra += consume(byte)
+        n = len(data)
+        i = 0
+        while i < n:
+            if (
+                self._n == 0
+                and n - i >= FRAME_SIZE
+                and data[i] == 0xFE
+                and data[i : i + 4] == HEADER
+            ):
+                crc = crc32_mpeg2_fast(data[i : i + CRC_SPAN])
+                if crc == _word(data, i + CRC_SPAN):
+                    self._buf[:] = data[i : i + FRAME_SIZE]
+                    self._crc = crc
+                    self._hunted += 4
+                    extra += _costs.FRAME_CHECK.cycles + self._complete()
+                    i += FRAME_SIZE
+                    continue
+            extra += consume(data[i])
+            i += 1
         n_hunt = self._hunted - hunted
         return (
             _costs.CHUNK_BASE.cycles

@@ -172,6 +172,20 @@ class FixedOdometry:
         if self._d.bias_steps:
             self._start_bias()
         self._set_costs()
+        # The odometer origin starts at (0, 0, 0); the reported point is where it is from the
+        # start (not (0, 0) until the first running step, which made a velocity spike).
+        self._px, self._py = self._reported_point()
+
+    def _reported_point(self) -> tuple[int, int]:
+        """The reported point of the current origin and heading (POS_Q24), as ``step`` has it."""
+        d = self._d
+        if not d.centre:
+            return self._xr, self._yr
+        sn, cs = self._sin, self._cos
+        return (
+            self._xr + mac32x64(d.centre_x_um, cs, -d.centre_y_um, sn, 38),
+            self._yr + mac32x64(d.centre_x_um, sn, d.centre_y_um, cs, 38),
+        )
 
     # ---- configuration (main loop) ---------------------------------------------------------
 
@@ -203,6 +217,8 @@ class FixedOdometry:
         else:
             self._start_bias()
         self._set_costs()
+        # The reported point follows a new centre at once (no velocity spike at the next step).
+        self._px, self._py = self._reported_point()
 
     def _set_costs(self) -> None:
         d = self._d

@@ -94,6 +94,7 @@ class ReferenceOdometry:
         self._bias_done = 0
         self._bias_net = [0, 0]
         self._configure(config or OdometryConfig.from_raw())
+        self._px, self._py = self._reported(self._th.value())
         self._bias_rad = self._bias_cfg
         if self._bias_steps:
             self._bias_state = BiasState.ESTIMATING
@@ -122,6 +123,7 @@ class ReferenceOdometry:
         """As :meth:`FixedOdometry.configure`."""
         old_step = self._step_s
         self._configure(config)
+        self._px, self._py = self._reported(self._th.value())
         if not self._bias_steps:
             self._bias_state = BiasState.CONFIGURED
             self._bias_rad = self._bias_cfg

@@ -267,8 +267,10 @@ def test_set_pose_reports_exactly_what_was_set() -> None:
             {**FINE, "pose_point": point, "centre_x_m": 123456, "centre_y_m": -654321}
         )
         core = FixedOdometry(cfg)
+        before = core.pose_raw()  # the reported point with the origin at (0, 0, 0)
+        assert before == ((123456, -654321, 0) if point else (0, 0, 0))
         core.set_pose(1_234_567, -7_654_321, -(2**31) + 12345)
-        assert core.pose_raw() == (0, 0, 0)  # applied at the next step, not before
+        assert core.pose_raw() == before  # applied at the next step, not before
         cycles = core.step(0, 0)
         assert tuple(core.pose_raw()) == (1_234_567, -7_654_321, -(2**31) + 12345)
         assert core.flags() & StatusFlag.POSE_SET

@@ -1,0 +1,124 @@
+"""Board wiring, interrupt priorities and build-time options of the positioning board.
+
+The board (an STM32F405/407-class MCU, ``firmware_model.mcu``):
+
+- encoders on GPIO pins 0..3 (X.A, X.B, Y.A, Y.B), which are both EXTI lines 0..3 and the
+  inputs of TIM2 (X, CH1/CH2) and TIM3 (Y, CH1/CH2); the ``encoder_mode`` parameter picks EXTI
+  decoding or the encoder-mode timers at boot;
+- the gyro on USART1 RX (921 600 baud, 8N1), by RXNE interrupts or circular DMA with the
+  idle-line interrupt (a build option: ``BoardOptions.gyro_input``);
+- the host serial link on USART2 (RX by RXNE interrupt, TX by DMA);
+- the host CAN link on CAN1 (1 Mbit/s);
+- two flash sectors for the configuration slots, the independent watchdog.
+
+Nothing here depends on the world: these are the facts a firmware engineer writes into the
+board support package.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from firmware_model.mcu import Irq
+
+#: Firmware version reported by ``info`` (major, minor, patch).
+FW_VERSION = (1, 0, 0)
+#: Default device identifier (the C port reads the 96-bit unique ID and folds it to 32 bits).
+DEFAULT_DEVICE_ID = 0x4F505753  # "OPWS"
+
+#: GPIO pins (= EXTI lines) of the encoder channels, in world line order.
+PIN_X_A, PIN_X_B, PIN_Y_A, PIN_Y_B = 0, 1, 2, 3
+ENCODER_LINES = 0b1111
+
+#: NVIC priorities (0 = highest). Why this order: an encoder edge is lost if its pending bit
+#: is still set at the next edge, so EXTI must never wait behind anything; a gyro byte is lost
+#: (RXNE mode) if not read within one character (1.8 us), so USART1 comes next; the step must
+#: latch both counters close to the tick; command bytes at 921 600 baud and CAN frames can wait
+#: tens of microseconds; transmit refills, the flash state machine and the command handler
+#: (PendSV) have no deadline below a millisecond.
+PRIO_EXTI = 0
+PRIO_GYRO = 1
+PRIO_TICK = 2
+PRIO_HOST_RX = 3
+PRIO_CAN_RX = 4
+PRIO_TX = 5
+PRIO_FLASH = 6
+PRIO_PENDSV = 15
+
+#: Interrupts the firmware uses, with their priorities (for the documentation and tests).
+IRQ_PRIORITIES: dict[Irq, int] = {
+    Irq.EXTI0: PRIO_EXTI,
+    Irq.EXTI1: PRIO_EXTI,
+    Irq.EXTI2: PRIO_EXTI,
+    Irq.EXTI3: PRIO_EXTI,
+    Irq.USART1: PRIO_GYRO,
+    Irq.DMA2_STREAM2: PRIO_GYRO,
+    Irq.TIM6_DAC: PRIO_TICK,
+    Irq.USART2: PRIO_HOST_RX,
+    Irq.CAN1_RX0: PRIO_CAN_RX,
+    Irq.DMA1_STREAM6: PRIO_TX,
+    Irq.CAN1_TX: PRIO_TX,
+    Irq.FLASH: PRIO_FLASH,
+    Irq.PENDSV: PRIO_PENDSV,
+}
+
+#: Gyro receive DMA ring (bytes). Half of it (512 bytes, 14 frames) must be drained within
+#: 5.6 ms at 921 600 baud: the idle line does it after every frame, the half/complete
+#: transfer interrupts cover a gyro that streams without gaps.
+GYRO_DMA_BYTES = 1024
+#: Serial transmit ring (bytes) and the part of it only replies may use, so that a stream
+#: that saturates the link never starves the command replies.
+TX_RING_BYTES = 1024
+TX_REPLY_RESERVE = 160
+#: CAN frames waiting for a mailbox (software queue behind the three hardware mailboxes), and
+#: the places only replies may use (the longest reply, info, is 36 bytes: 5 tunnel frames).
+CAN_QUEUE_FRAMES = 32
+CAN_REPLY_RESERVE = 10
+#: Requests parsed but not yet handled (each slot holds one frame of up to 74 bytes).
+REQUEST_QUEUE = 8
+#: TIM6 ticks between two housekeeping runs of PendSV (watchdog reload).
+HOUSEKEEPING_TICKS = 50
+#: IWDG: prescaler /16 (PR = 2) and reload 500: 500 * 16 / 32 kHz = 250 ms without a reload.
+IWDG_PR = 2
+IWDG_RLR = 500
+#: A gyro that has sent no valid frame this long after boot puts the device in FAULT.
+BOOT_GYRO_WAIT_MS = 1000
+
+
+@dataclass(frozen=True)
+class BoardOptions:
+    """Build-time options of the firmware image (not configuration parameters).
+
+    Attributes:
+        link: where the pose stream goes: ``serial`` (USART2) or ``can`` (CAN1). Requests are
+            accepted on both and answered on the link they came on.
+        gyro_input: ``dma`` (circular DMA + idle-line interrupt) or ``rxne`` (one interrupt
+            per byte).
+        host_baud: USART2 baud rate.
+        gyro_baud: USART1 baud rate (the gyro's).
+        can_bitrate: CAN1 bit rate, bit/s.
+        timer_filter: TIMx_CCMR1.ICxF of the encoder-mode timers (5: fDTS/2, N = 8, rejects
+            pulses shorter than 190 ns at 168 MHz).
+        watchdog: start the independent watchdog at boot.
+        device_id: the ``info.device_id`` value.
+    """
+
+    link: Literal["serial", "can"] = "serial"
+    gyro_input: Literal["dma", "rxne"] = "dma"
+    host_baud: int = 921_600
+    gyro_baud: int = 921_600
+    can_bitrate: int = 1_000_000
+    timer_filter: int = 5
+    watchdog: bool = True
+    device_id: int = DEFAULT_DEVICE_ID
+
+    def __post_init__(self) -> None:
+        if self.link not in ("serial", "can"):
+            raise ValueError(f"link: expected serial or can, got {self.link!r}")
+        if self.gyro_input not in ("dma", "rxne"):
+            raise ValueError(f"gyro_input: expected dma or rxne, got {self.gyro_input!r}")
+        if not 0 <= self.timer_filter <= 15:
+            raise ValueError(f"timer_filter: expected 0..15, got {self.timer_filter!r}")
+        if not 0 <= self.device_id <= 0xFFFFFFFF:
+            raise ValueError(f"device_id: expected a uint32, got {self.device_id!r}")

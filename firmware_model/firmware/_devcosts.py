@@ -1,0 +1,184 @@
+"""Declared Cortex-M4 cycle costs of the device handlers (beyond the core's own, ``_costs``).
+
+Each handler returns the sum of the device-level path costs below and the costs the core
+routines return for their own paths (:mod:`firmware_model.firmware._costs`). The numbers are
+operation counts of the C version priced as in ``_costs`` (Arm Cortex-M4 TRM, "instructions and
+cycle counts": ALU/MUL 1, LDR/STR 2 (1 pipelined), LDRD/STRD 3, taken branch 3; peripheral
+registers on the APB bus priced as 2-cycle loads/stores, as the AHB/APB bridge adds no wait
+state at these prescalers, RM0090 "bus architecture"). Estimates to +-30 %; replace them with
+DWT->CYCCNT measurements of the C port.
+"""
+
+from __future__ import annotations
+
+from firmware_model.firmware import _costs
+from firmware_model.mcu import CostTable
+
+#: CRC-32/ISO-HDLC per byte with a 256-entry table: LDRB, EOR, UXTB, LDR table, EOR with LSR.
+CRC_PER_BYTE = 9
+
+
+def serial_frame_cycles(payload_bytes: int) -> int:
+    """Build one serial frame into the TX ring: header stores and sequence (12), payload
+    packing (1 per byte), CRC-32 over header + payload (9 per byte) and its store with the
+    final XOR (6), ring copy (1 per 2 bytes, word stores), ring index update (4)."""
+    n = payload_bytes
+    return 12 + n + CRC_PER_BYTE * (6 + n) + 6 + (10 + n + 1) // 2 + 4
+
+
+EDGE = CostTable(
+    "EXTI encoder edge (EXTI0..3)",
+    legal=(
+        6 + _costs.QUAD_EDGE.cycles,
+        "EXTI_PR write (2), GPIOA_IDR read (2), UBFX/BFI to A<<1|B (2), then QUAD_EDGE (17)",
+    ),
+    illegal=(
+        6 + _costs.QUAD_EDGE_ILLEGAL.cycles,
+        "as legal, with QUAD_EDGE_ILLEGAL (18): the illegal counter instead of the count",
+    ),
+)
+
+GYRO = CostTable(
+    "gyro input (USART1, DMA2_Stream2)",
+    rxne=(4, "USART1_SR then USART1_DR read (2 + 2), ahead of the parser's byte path"),
+    idle=(
+        6,
+        "SR then DR read to clear IDLE (4), call of the ring drain (2); CHUNK_BASE of the "
+        "parser covers the NDTR read and the ring wrap",
+    ),
+    dma=(5, "DMA2 LISR read and LIFCR write to clear HTIF/TCIF (3), call of the ring drain (2)"),
+)
+
+TICK = CostTable(
+    "TIM6 tick: latch, step, stream",
+    entry=(
+        26,
+        "TIM6_SR.UIF clear (2), DWT_CYCCNT read and 64-bit extension (6), tick and step "
+        "counters (4), previous latch load (LDRD x2, 6), state machine update (8)",
+    ),
+    latch_exti=(8, "CPSID, LDR of both software counters, CPSIE, STRD of the latch (8)"),
+    latch_timer=(
+        6,
+        "LDR TIM2_CNT and LDR TIM3_CNT back to back (2 + 2; 2 cycles of skew), STRD (2); plus "
+        "TIMER_READ (11) per axis",
+    ),
+    status=(18, "status word: OR of state, core, receiver, encoder and config flags (18)"),
+    enc_faults=(10, "illegal counters against the last queued pose, per axis (2 x 5)"),
+    clear_latched=(8, "clear the latched flags of core, receiver and device (4 stores, 8)"),
+    pose_frame=(serial_frame_cycles(22), "serial_frame_cycles(22): pose frame"),
+    velocity_frame=(serial_frame_cycles(16), "serial_frame_cycles(16): velocity frame"),
+    raw_frame=(serial_frame_cycles(22), "serial_frame_cycles(22): raw frame"),
+    room_check=(8, "free bytes of the TX ring against the group size (8)"),
+    dropped=(8, "group refused: TX_OVERFLOW latched, dropped counter (8)"),
+    can_pose=(
+        48,
+        "TSR read (2), three mailboxes: TIxR, TDTxR, TDLxR, TDHxR stores and data packing "
+        "(3 x 14 = 42), TXRQ bits (4)",
+    ),
+    can_frame=(
+        14,
+        "a velocity or raw frame packed into the CAN software queue (10) + index (4)",
+    ),
+    housekeeping=(4, "every 50 ticks: SCB_ICSR.PENDSVSET for the watchdog reload (4)"),
+    boot_leave=(12, "first gyro frame after boot: start the bias estimation (12)"),
+    reboot=(
+        5600,
+        "in-place restart: both flash slots decoded (2 x 156 CRC bytes x 9 + entries = "
+        "3300), derive() (1700), peripheral re-initialisation (~300 register writes, 600)",
+    ),
+)
+
+TX = CostTable(
+    "transmit (DMA1_Stream6 TC, CAN1_TX, and the kick from other handlers)",
+    kick=(
+        16,
+        "SxCR.EN read (2), ring tail advance (4), LIFCR clear (2), M0AR/NDTR writes and EN "
+        "set (6) or TCIE set (2)",
+    ),
+    dma_irq=(6, "DMA1 HISR read and HIFCR write (3), call of the kick (3)"),
+    can_irq=(8, "CAN_TSR read and RQCPx clear (4), TMEIE update (4)"),
+    can_move=(16, "one queued frame into a free mailbox: 4 register stores, TXRQ, index (16)"),
+)
+
+HOST_RX = CostTable(
+    "host request bytes (USART2 RXNE, CAN1_RX0)",
+    usart=(4, "USART2_SR then USART2_DR read (2 + 2), ahead of the parser"),
+    can_frame=(
+        18,
+        "CAN_RI0R, RDT0R, RDL0R, RDH0R reads (8), RF0R.RFOM0 release (2), identifier check "
+        "(4), DLC and byte loop set-up (4); plus the parser per data byte",
+    ),
+    hunt=(8, "parser, hunting the sync: LDR state, CMP, branch, STRB, STR (8)"),
+    collect=(
+        18,
+        "parser, header or payload byte: STRB into the frame buffer (2), CRC step (9), "
+        "index and length compare (7)",
+    ),
+    crc_byte=(9, "parser, one of the 4 CRC bytes: STRB (2), index and compare (7)"),
+    complete=(
+        40,
+        "frame complete: load and compare the CRC (6), queue slot copy by words (24), "
+        "SCB_ICSR.PENDSVSET (4), reset (6)",
+    ),
+    refused=(
+        20,
+        "false start (oversize length or CRC): counter (5), set-up of the re-scan of the held "
+        "bytes (15); each re-scanned byte then takes its own path",
+    ),
+    queue_full=(10, "request queue full: frame counted and dropped (10)"),
+)
+
+FLASH = CostTable(
+    "flash save state machine (FLASH EOP)",
+    step=(
+        18,
+        "FLASH_SR read and EOP clear (4), next word: load from the image (3), address (2), "
+        "FLASH_CR.PG and the word store (6), index (3)",
+    ),
+    verify=(
+        1600,
+        "after the magic word: read back and decode the slot (CRC over 156 bytes x 9 = 1404, "
+        "24 entry compares x 6 = 144, 52 of set-up), lock the flash, queue the reply",
+    ),
+    error=(20, "WRPERR/PGAERR/PGSERR seen: lock the flash, queue a FLASH_ERROR nack (20)"),
+)
+
+PENDSV = CostTable(
+    "PendSV: requests and housekeeping",
+    base=(20, "entry bookkeeping: read and clear the work flags (12), loop over the queue (8)"),
+    housekeeping=(8, "IWDG_KR = 0xAAAA (2), CONFIG_UNSAVED refresh flag (6)"),
+    dispatch=(
+        30,
+        "one request: version and type checks (8), length check (6), table dispatch (6), "
+        "queue slot release (10)",
+    ),
+    ignored=(12, "a frame of a device-to-host type: counted and dropped (12)"),
+    ping=(8, "token load (3), uptime: DWT_CYCCNT 64-bit read and division by cycles/us (5)"),
+    get_info=(40, "20 field stores of the info payload (40)"),
+    set_pose=(30, "three int32 loads and range-free stores into the pending set_pose (30)"),
+    reset=(20, "kind dispatch and the reset's own bookkeeping (20)"),
+    get_config=(24, "id lookup in the parameter table (binary search over 24, 16) + load (8)"),
+    set_config=(
+        60,
+        "id lookup (16), range and enumeration checks (20), store and CONFIG_UNSAVED (24)",
+    ),
+    derive=(
+        1700,
+        "derive(): two wheel constants (128-bit product, 2 uint64 divisions: 2 x 230), "
+        "sec/tan of alpha (sin/cos 323 + 5 Newton steps 300 + 45), bias per step (28), step "
+        "counts (2 UDIV, 24), three Q-scale divisions (3 x 125), parameter loads (80), core "
+        "reconfiguration (50)",
+    ),
+    save_start=(
+        4400,
+        "plan_save(): decode both slots (2 x 1450), encode the image with its CRC (1450), "
+        "FLASH_KEYR unlock, EOPIE and the sector erase start (50)",
+    ),
+    set_stream=(40, "two range checks and stores (40)"),
+    reply=(
+        20,
+        "reply header and queue bookkeeping (20); plus the frame build of "
+        "serial_frame_cycles(L) or the CAN tunnel frames",
+    ),
+    busy=(10, "a save is running: BUSY nack prepared (10)"),
+)

@@ -1,0 +1,154 @@
+"""The host link's byte layouts on the device side: CRC-32/ISO-HDLC, frames, CAN payloads.
+
+The layouts are those of ``protocol.catalogue`` (the shared definition: the same struct formats
+and type ids); the device never decodes with ``protocol.framing``. Receiving uses the
+integer table below one byte at a time (:mod:`._reqparser`). Transmitting packs the raw
+integers little-endian into the catalogue's layout and frames them with
+``protocol.framing.encode_raw_payload`` (sync, version, length, type, seq, payload, CRC-32 of
+zlib): the C port writes the same bytes with ``memcpy`` of the packed struct and the table of
+:data:`HDLC_TABLE` (or the STM32 CRC unit with bit reversal).
+
+CRC-32/ISO-HDLC (PROTOCOL.md section 3): polynomial 0x04C11DB7 reflected (0xEDB88320), initial
+value and final XOR 0xFFFFFFFF; check value of ``b"123456789"`` 0xCBF43926.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from protocol.can import CAN_BY_NAME, CanMessage
+from protocol.catalogue import BY_NAME, PROTOCOL_MAJOR
+from protocol.framing import encode_raw_payload
+
+POLY_REFLECTED = 0xEDB88320
+CRC_INIT = 0xFFFFFFFF
+CRC_XOROUT = 0xFFFFFFFF
+SYNC0 = 0xA5
+SYNC1 = 0x5A
+VERSION = PROTOCOL_MAJOR
+HEADER_BYTES = 6
+CRC_BYTES = 4
+
+
+def _build_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ POLY_REFLECTED if crc & 1 else crc >> 1
+        table.append(crc)
+    return tuple(table)
+
+
+#: LSB-first table: ``crc = HDLC_TABLE[(crc ^ byte) & 0xFF] ^ (crc >> 8)`` (a const uint32_t[256]).
+HDLC_TABLE: tuple[int, ...] = _build_table()
+
+
+def crc32_hdlc(data: bytes | bytearray, crc: int = CRC_INIT) -> int:
+    """The CRC register after ``data`` (no final XOR); ``^ 0xFFFFFFFF`` gives the CRC."""
+    table = HDLC_TABLE
+    for byte in data:
+        crc = table[(crc ^ byte) & 0xFF] ^ (crc >> 8)
+    return crc
+
+
+# ---- serial messages -----------------------------------------------------------------------
+
+POSE = BY_NAME["pose"]
+VELOCITY = BY_NAME["velocity"]
+RAW = BY_NAME["raw"]
+ACK = BY_NAME["ack"]
+NACK = BY_NAME["nack"]
+PONG = BY_NAME["pong"]
+INFO = BY_NAME["info"]
+CONFIG_VALUE = BY_NAME["config_value"]
+
+_POSE_PACK = POSE.struct.pack
+_VELOCITY_PACK = VELOCITY.struct.pack
+_RAW_PACK = RAW.struct.pack
+
+
+def frame(type_id: int, payload: bytes, seq: int) -> bytes:
+    """One serial frame: ``A5 5A 01 L type seq payload crc32``."""
+    return encode_raw_payload(type_id, payload, seq & 0xFF)
+
+
+def pose_payload(
+    pose_seq: int, t_us: int, status: int, x_um: int, y_um: int, heading: int
+) -> bytes:
+    """Payload of ``pose`` (raw integers, already wrapped to their field types)."""
+    return _POSE_PACK(pose_seq, t_us, status, x_um, y_um, heading)
+
+
+def velocity_payload(pose_seq: int, vx: int, vy: int, omega: int) -> bytes:
+    """Payload of ``velocity`` (um/s, um/s, urad/s)."""
+    return _VELOCITY_PACK(pose_seq, vx, vy, omega)
+
+
+def raw_payload(
+    pose_seq: int, cx: int, cy: int, gyro: int, ok: int, bad: int, illegal: int
+) -> bytes:
+    """Payload of ``raw``."""
+    return _RAW_PACK(pose_seq, cx, cy, gyro, ok, bad, illegal)
+
+
+# ---- CAN ------------------------------------------------------------------------------------
+
+
+def _packer(msg: CanMessage) -> struct.Struct | None:
+    codes = {"u8": "B", "u16": "H", "u32": "I", "i8": "b", "i16": "h", "i32": "i"}
+    if any(f.kind not in codes for f in msg.fields):
+        return None
+    return struct.Struct("<" + "".join(codes[f.kind] for f in msg.fields))
+
+
+_CAN_OFFSET = {m.name: m.offset for m in CAN_BY_NAME.values()}
+_POSE_A = _packer(CAN_BY_NAME["pose_a"])
+_POSE_C = _packer(CAN_BY_NAME["pose_c"])
+_VEL = _packer(CAN_BY_NAME["velocity"])
+_GYRO = _packer(CAN_BY_NAME["raw_gyro"])
+assert _POSE_A and _POSE_C and _VEL and _GYRO  # the catalogue's layouts have no 24-bit field
+
+OFF_POSE_A = _CAN_OFFSET["pose_a"]
+OFF_POSE_B = _CAN_OFFSET["pose_b"]
+OFF_POSE_C = _CAN_OFFSET["pose_c"]
+OFF_VELOCITY = _CAN_OFFSET["velocity"]
+OFF_RAW_ENC = _CAN_OFFSET["raw_enc"]
+OFF_RAW_GYRO = _CAN_OFFSET["raw_gyro"]
+OFF_TUNNEL_TO_HOST = _CAN_OFFSET["tunnel_to_host"]
+OFF_TUNNEL_TO_DEVICE = _CAN_OFFSET["tunnel_to_device"]
+
+
+def _i24(value: int) -> bytes:
+    return (value & 0xFFFFFF).to_bytes(3, "little")
+
+
+def can_pose_frames(
+    pose_seq: int, t_us: int, status: int, x_um: int, y_um: int, heading: int
+) -> tuple[bytes, bytes, bytes]:
+    """Data of ``pose_a``, ``pose_b``, ``pose_c``: low byte of pose_seq, low 24 bits of t_us."""
+    seq = pose_seq & 0xFF
+    a = _POSE_A.pack(seq, x_um, status)  # type: ignore[union-attr]
+    b = bytes((seq,)) + y_um.to_bytes(4, "little", signed=True) + _i24(t_us)
+    c = _POSE_C.pack(seq, heading)  # type: ignore[union-attr]
+    return a, b, c
+
+
+def mm_from_um(value: int) -> int:
+    """um/s (urad/s) -> int16 mm/s (mrad/s): round half up, saturate (SSAT #16)."""
+    q = (value + 500) // 1000
+    return -32768 if q < -32768 else 32767 if q > 32767 else q
+
+
+def can_velocity(pose_seq: int, vx: int, vy: int, omega: int) -> bytes:
+    """Data of the CAN ``velocity`` frame (1 mm/s, 1 mrad/s in int16)."""
+    return _VEL.pack(  # type: ignore[union-attr]
+        pose_seq & 0xFF, mm_from_um(vx), mm_from_um(vy), mm_from_um(omega)
+    )
+
+
+def can_raw(pose_seq: int, cx: int, cy: int, gyro: int) -> tuple[bytes, bytes]:
+    """Data of ``raw_enc`` (low 24 bits of both counters) and ``raw_gyro``."""
+    seq = pose_seq & 0xFF
+    enc = bytes((seq,)) + _i24(cx) + _i24(cy)
+    return enc, _GYRO.pack(seq, gyro)  # type: ignore[union-attr]

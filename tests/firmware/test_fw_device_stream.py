@@ -1,0 +1,161 @@
+"""The pose stream: sequence numbers, whole-group drops, latched flags, pairing, CAN, costs."""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from pathlib import Path
+
+from firmware_model.firmware import IRQ_PRIORITIES, BoardOptions, costs, device_costs
+from firmware_model.mcu import Irq
+from protocol import DeviceState, StatusFlag
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_fw_device_bench import Board
+
+
+def _gaps(seqs: list[int]) -> list[int]:
+    return [b - a - 1 for a, b in itertools.pairwise(seqs) if b - a != 1]
+
+
+def test_a_slow_link_drops_whole_groups_and_says_so() -> None:
+    # 115 200 baud cannot carry 90 bytes a millisecond: most groups must go.
+    board = Board({"bias_time_ms": 0, "stream_content": 7}, options=BoardOptions(host_baud=115_200))
+    board.run_ms(200)
+    frames = [f for _t, f in board.frames if "pose_seq" in f.fields]
+    by_seq: dict[int, list[str]] = {}
+    for f in frames:
+        by_seq.setdefault(f.fields["pose_seq"], []).append(f.type)
+    last = max(by_seq)  # the group on the wire when the run stopped may be incomplete
+    complete = [s for s, kinds in by_seq.items() if kinds == ["pose", "velocity", "raw"]]
+    assert sorted(s for s in by_seq if s != last) == sorted(complete)  # never part of a group
+    seqs = sorted(by_seq)
+    lost = sum(_gaps(seqs))
+    c = board.fw.counters
+    assert lost > 50 and c.poses_dropped >= lost  # every gap is a pose the device dropped
+    assert c.poses_scheduled == c.poses_queued + c.poses_dropped
+    poses = [f for f in frames if f.type == "pose"]
+    for prev, cur in itertools.pairwise(poses):
+        gap = cur.fields["pose_seq"] - prev.fields["pose_seq"] > 1
+        assert bool(cur.fields["status"] & StatusFlag.TX_OVERFLOW) == gap
+
+
+def test_latched_flags_appear_in_exactly_one_pose() -> None:
+    board = Board({"bias_time_ms": 0})
+    board.bad_frames = {30, 31}
+    board.dropped_frames = {60}
+    board.run_ms(100)
+    poses = board.poses()
+    bad = [p.fields["t_us"] for p in poses if p.fields["status"] & StatusFlag.GYRO_FRAME_BAD]
+    gap = [p.fields["t_us"] for p in poses if p.fields["status"] & StatusFlag.GYRO_SEQ_GAP]
+    # frames 30 and 31 (sampled at 30 and 31 ms) are refused when they arrive, during the
+    # steps whose poses are stamped 30 and 31 ms; frame 32 then shows that two frames are
+    # missing (a sequence gap), and frame 61 that frame 60 never came
+    assert bad == [30_000, 31_000]
+    assert gap == [32_000, 61_000]
+    g = board.fw.rx.counters
+    assert (g.crc_errors, g.frames_bad, g.seq_gaps, g.frames_missed) == (2, 2, 2, 3)
+
+
+def test_a_silent_gyro_is_a_fault_within_the_timeout_and_recovers() -> None:
+    board = Board({"bias_time_ms": 0, "gyro_timeout_ms": 10})
+    board.silent = (50, 120)  # no frame sampled from 50 ms to 119 ms
+    board.run_ms(200)
+    states = [(p.fields["t_us"] // 1000, p.fields["status"]) for p in board.poses()]
+    fault = [t for t, s in states if s & 3 == DeviceState.FAULT]
+    assert all(s & StatusFlag.GYRO_TIMEOUT for t, s in states if t in fault)
+    # last frame sampled at 49 ms; 10 silent steps later (documented: within gyro_timeout_ms
+    # + one step of the last frame) the device is in FAULT, and READY again with frame 120
+    assert fault[0] == 59 and fault[-1] == 119
+    assert states[-1][1] & 3 == DeviceState.READY
+
+
+def test_the_pose_pairs_the_counts_with_the_gyro_frame_of_the_same_interval() -> None:
+    """Frame k (sampled at k ms, arriving 0.4 ms later) belongs to the pose stamped k ms."""
+    rate = 1.0  # rad/s: 1 mrad per frame
+    board = Board({"bias_time_ms": 0, "pose_point": 0}, yaw_rate_radps=rate)
+    board.run_ms(50)
+    for p in board.poses()[2:]:
+        t_ms = p.fields["t_us"] // 1000
+        frames = t_ms  # frames 1 .. t_ms (frame 1 is sampled at 1 ms)
+        word = float(__import__("numpy").float32(rate * 1e-3))
+        assert abs(p.fields["heading_rad"] - frames * word) < 1e-8, p
+
+
+def test_can_stream_sends_whole_poses_in_order() -> None:
+    board = Board({"bias_time_ms": 0, "stream_content": 7}, options=BoardOptions(link="can"))
+    board.run_ms(50)
+    frames = [f for _t, f in board.can_frames]
+    ids = [f.can_id for f in frames]
+    a = [i for i, x in enumerate(ids) if x == 0x100]
+    for i in a[:-1]:
+        assert ids[i : i + 6] == [0x100, 0x101, 0x102, 0x103, 0x104, 0x105]
+    assert board.joiner.stats.incomplete == 0 and board.joiner.stats.stale == 0
+    seqs = [p.seq for p in board.can_poses]
+    assert len(seqs) >= 48 and all((b - a) % 256 == 1 for a, b in itertools.pairwise(seqs))
+
+
+def test_can_overflow_drops_whole_groups() -> None:
+    board = Board(
+        {"bias_time_ms": 0, "stream_content": 7},
+        options=BoardOptions(link="can", can_bitrate=250_000),
+    )
+    board.run_ms(150)
+    c = board.fw.counters
+    assert c.poses_dropped > 20
+    assert board.joiner.stats.incomplete == 0  # a dropped pose is dropped whole
+    s = board.joiner.stats.poses
+    assert s == len(board.can_poses) and s + c.poses_dropped <= c.poses_scheduled
+
+
+def test_interrupt_priorities_are_the_documented_ones() -> None:
+    board = Board({"bias_time_ms": 0, "encoder_mode": 0})
+    for irq, prio in IRQ_PRIORITIES.items():
+        assert board.mcu.nvic.priority(irq) == prio, irq
+    order = [Irq.EXTI0, Irq.USART1, Irq.TIM6_DAC, Irq.USART2, Irq.CAN1_RX0, Irq.FLASH]
+    prios = [IRQ_PRIORITIES[i] for i in order]
+    assert prios == sorted(prios) and IRQ_PRIORITIES[Irq.PENDSV] == 15
+
+
+def test_the_tick_and_gyro_handlers_cost_what_is_declared() -> None:
+    board = Board({"bias_time_ms": 0, "encoder_mode": 0, "integration": 2, "pose_point": 1})
+    board.run_ms(20)
+    before = board.mcu.stats().irqs
+    board.run_ms(100)
+    after = board.mcu.stats().irqs
+    t = device_costs.TICK
+    tick = (
+        t.entry
+        + t.latch_exti
+        + costs.step_cost(2, True).cycles
+        + t.status
+        + t.enc_faults
+        + t.room_check
+        + t.pose_frame
+        + device_costs.TX.kick
+        + t.clear_latched
+    )
+    n = after["TIM6_DAC"].count - before["TIM6_DAC"].count
+    body = after["TIM6_DAC"].body_cycles - before["TIM6_DAC"].body_cycles
+    housekeeping = n // 50 * t.housekeeping  # two watchdog pends in 100 ticks
+    assert n == 100 and body == n * tick + housekeeping
+    c = costs
+    frame = (
+        c.CHUNK_BASE.cycles
+        + 4 * c.CHUNK_HUNT.cycles
+        + 32 * c.CHUNK_COLLECT.cycles
+        + c.FRAME_CHECK.cycles
+        + c.FRAME_ACCEPT.cycles
+        + c.GYRO_DELTA.cycles
+    )
+    # Every frame's 36 bytes go through the parser once, whichever interrupt drained them.
+    n_idle = after["USART1"].count - before["USART1"].count
+    n_dma = after["DMA2_STREAM2"].count - before["DMA2_STREAM2"].count
+    body = sum(after[k].body_cycles - before[k].body_cycles for k in ("USART1", "DMA2_STREAM2"))
+    g = device_costs.GYRO
+    assert n_idle == 100 and 5 <= n_dma <= 9  # a half of the 1024-byte ring per 14 frames
+    assert body == 100 * (frame - c.CHUNK_BASE.cycles) + n_idle * (
+        g.idle + c.CHUNK_BASE.cycles
+    ) + n_dma * (g.dma + c.CHUNK_BASE.cycles)
+    load = board.mcu.stats().cpu_load
+    assert 0.005 < load < 0.02  # ~1.4 % of 168 MHz at 1 kHz: tick + gyro + stream
