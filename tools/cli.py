@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "scenarios": ("scenarios", "list the built-in world scenarios (--profiles: the profiles)"),
     "protocol-files": ("protocol_files", "regenerate the DBC, test vectors and PROTOCOL.md tables"),
     "vectors": ("vectors", "write or re-check the fixed-point firmware's golden test vectors"),
+    "simulate": ("simulate", "world + MCU + firmware, no host: capture, truth, estimate, stats"),
 }
 
 

@@ -1,0 +1,518 @@
+"""The rig: the world, the MCU and the firmware joined, advanced window by window.
+
+Time is one integer cycle count for the whole rig (``Rig.now``); each MCU power-up has its own
+cycle 0 at the rig cycle it was switched on (``offset``). Per window ``[now, end)``:
+
+1. the world is advanced to ``ceil_step(end + L)`` (``L`` = two gyro characters), so every
+   gyro byte whose start bit lies before ``end`` is known (the MCU's idle-line detector needs
+   it), and ``world.cycle`` is always ``ceil_step(now + L)``: a command or gyro fault given at
+   rig cycle ``t`` takes effect at ``ceil_step(t + L)``, whatever the windows;
+2. the MCU gets the encoder edges with cycles before ``end`` and the gyro bytes completing
+   before ``end + L``;
+3. the MCU runs to ``end``; what USART2 and CAN1 transmitted is drained into the output.
+
+Host input goes straight into the MCU at the current cycle (``host_write``: bytes back to back
+at the USART's character time from ``max(now, end of the previous host byte)``; ``host_can``:
+a frame whose end of frame is one frame time after the bus is free), so calls between small
+windows cost nothing. Windows only cut the work; outputs are the same bytes at the same
+cycles for any window size (tested).
+
+A halt of the MCU (``power_cut``, an IWDG reset) ends that power-up; the flash image is kept.
+A watchdog reset powers the board on again at once; a power cut keeps it off until
+``power_on`` (or the ``restart_at`` given with the cut). Power-on is aligned to the gyro's
+sample grid (the firmware's tick is synchronised to the gyro, as a DSP-1760 slaved to TIM6 would
+be): the new MCU starts at the first gyro sample instant at or after the requested cycle, with
+the encoder lines at the levels they have then; gyro bytes whose start bit came before it are
+not seen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from firmware_model.firmware import BoardOptions, ExtiEncoders, Firmware
+from firmware_model.mcu import (
+    CanFrame,
+    ClockTree,
+    FlashLayout,
+    Mcu,
+    McuConfig,
+    McuStats,
+    frame_bits,
+    seconds_to_cycles,
+)
+from firmware_model.rig._errors import RigError
+from firmware_model.rig._factory import factory_flash_image, factory_values
+from firmware_model.rig._output import RigOutput, RigStats, Truth, merge_stats
+from firmware_model.world import Profile, Scenario, World
+from protocol.can import tunnel_chunks
+from protocol.framing import encode
+
+I64 = npt.NDArray[np.int64]
+U8 = npt.NDArray[np.uint8]
+_EMPTY_I64 = np.zeros(0, np.int64)
+_EMPTY_U8 = np.zeros(0, np.uint8)
+LINKS = ("serial", "can")
+
+
+class Rig:
+    """World + MCU + firmware, with the host side of the link.
+
+    Args:
+        scenario: world scenario (name, file or :class:`Scenario`).
+        profile: error profile (name, file or :class:`Profile`).
+        seed: seed of the world.
+        link: where the board streams: ``serial`` (USART2) or ``can`` (CAN1).
+        decoder: ``exti`` or ``timer`` (the factory value of ``encoder_mode``).
+        calibration: ``identity`` (nominal configuration) or ``true`` (the profile's truth),
+            programmed into flash at the factory.
+        config: factory overrides by parameter name, in the parameter's unit (SI value,
+            choice name, or integer), e.g. ``{"bias_time_ms": 200, "integration": "euler"}``.
+        clock_hz: MCU clock (a multiple of 1 MHz and of 10 kHz).
+        hardware: overrides of the world's nominal hardware.
+        speed_mps: cruise speed of every line and arc of a named scenario.
+        gyro_input: ``dma`` or ``rxne`` (firmware build option).
+        window_s: the largest window the rig runs at once (s).
+        fast: allow the MCU's EXTI fast path (results are identical).
+        trace: record the MCU's trace (each power-up's own ``mcu.trace``).
+        flash_timing: ``typical`` or ``max`` flash program/erase times.
+        watchdog: the firmware starts the independent watchdog.
+
+    Raises:
+        ValueError: an unknown link, decoder, calibration or option.
+        OpwsError: a bad scenario, profile, hardware field or configuration override.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str = "idle",
+        profile: Profile | str = "ideal",
+        seed: int = 0,
+        *,
+        link: str = "serial",
+        decoder: str = "exti",
+        calibration: str = "identity",
+        config: Mapping[str, int | float | str] | None = None,
+        clock_hz: int = 168_000_000,
+        hardware: Mapping[str, Any] | None = None,
+        speed_mps: float | None = None,
+        gyro_input: str = "dma",
+        window_s: float = 0.01,
+        fast: bool = True,
+        trace: bool = False,
+        flash_timing: str = "typical",
+        watchdog: bool = True,
+    ) -> None:
+        if link not in LINKS:
+            raise ValueError(f"link: expected serial or can, got {link!r}")
+        if flash_timing not in ("typical", "max"):
+            raise ValueError(f"flash_timing: expected typical or max, got {flash_timing!r}")
+        self.world = World(scenario, profile, seed, clock_hz, hardware, speed_mps)
+        self.clock_hz = clock_hz
+        self.link = link
+        self.decoder = decoder
+        self.calibration = calibration
+        self.options = BoardOptions(link=link, gyro_input=gyro_input, watchdog=watchdog)  # type: ignore[arg-type]
+        self.factory_config = factory_values(self.world, calibration, decoder, config)
+        layout = FlashLayout(timing=flash_timing)  # type: ignore[arg-type]
+        self._mcu_config = McuConfig(
+            clock=ClockTree(clock_hz), flash=layout, fast=fast, trace=trace
+        )
+        self._flash_image = factory_flash_image(self.factory_config, layout)
+        self._window = seconds_to_cycles(window_s, clock_hz, "ceil")
+        if self._window < 1:
+            raise ValueError(f"window_s: expected a positive time, got {window_s!r}")
+        gyro_char = 10 * clock_hz // self.world.hardware.gyro_baud + 1
+        self._lookahead = 2 * gyro_char
+        self._step = self.world.step_cycles
+        self._gyro_period = clock_hz // self.world.hardware.gyro_rate_hz
+        self._now = 0
+        # World inputs not yet consumed by the MCU (or discarded while it is off).
+        self._e_cyc: I64 = _EMPTY_I64
+        self._e_line: U8 = _EMPTY_U8
+        self._e_lvl: U8 = _EMPTY_U8
+        self._e_given = 0
+        self._b_cyc: I64 = _EMPTY_I64
+        self._b_val: U8 = _EMPTY_U8
+        self._b_given = 0
+        self._levels = 0
+        self._truth: list[Truth] = []
+        self._last_truth: Truth | None = None
+        # Outputs of the current advance() call.
+        self._out_cyc: list[I64] = []
+        self._out_data: list[bytes] = []
+        self._out_can: list[tuple[int, CanFrame]] = []
+        self._past_stats: list[McuStats] = []
+        self._resets: list[tuple[int, str]] = []
+        self._restart_after_cut: int | None = None
+        self._power_on_at: int | None = None
+        #: Host bytes / CAN frames sent while the board was off (lost).
+        self.host_bytes_dropped = 0
+        self.host_frames_dropped = 0
+        self._mcu: Mcu | None = None
+        self._fw: Firmware | None = None
+        self._offset = 0
+        self._feed_world(0)
+        self._power_on(0)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def now(self) -> int:
+        """The rig's current cycle: everything before it has been simulated."""
+        return self._now
+
+    @property
+    def time_s(self) -> float:
+        """``now`` in seconds (for display; the rig itself counts cycles)."""
+        return self._now / self.clock_hz
+
+    @property
+    def powered(self) -> bool:
+        """The board is powered."""
+        return self._mcu is not None
+
+    @property
+    def mcu(self) -> Mcu:
+        """The MCU of the current power-up.
+
+        Raises:
+            RigError: the board is off.
+        """
+        if self._mcu is None:
+            raise RigError("the board is powered off")
+        return self._mcu
+
+    @property
+    def firmware(self) -> Firmware:
+        """The firmware of the current power-up.
+
+        Raises:
+            RigError: the board is off.
+        """
+        if self._fw is None:
+            raise RigError("the board is powered off")
+        return self._fw
+
+    @property
+    def mcu_offset(self) -> int:
+        """Rig cycle of the current MCU's cycle 0."""
+        return self._offset
+
+    def cycles(self, seconds: float | str, rounding: str | None = None) -> int:
+        """A duration in rig cycles (raises on an inexact value unless ``rounding`` is named)."""
+        return seconds_to_cycles(seconds, self.clock_hz, rounding)  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------- advance
+    def advance(self, until_cycle: int) -> RigOutput:
+        """Run world and board up to ``until_cycle``; return what the board sent meanwhile.
+
+        Raises:
+            ValueError: ``until_cycle`` is before :attr:`now`.
+        """
+        if isinstance(until_cycle, bool) or not isinstance(until_cycle, int):
+            raise ValueError(f"advance: expected an integer cycle, got {until_cycle!r}")
+        if until_cycle < self._now:
+            raise ValueError(f"advance: cycle {until_cycle} is before now ({self._now})")
+        start = self._now
+        while self._now < until_cycle:
+            end = min(until_cycle, self._now + self._window)
+            if self._mcu is None:
+                on = self._power_on_at
+                if on is not None and on <= self._now:
+                    self._power_on(self._now)
+                    continue
+                if on is not None and on < end:
+                    end = on
+                self._feed_world(end)
+                self._consume(end)
+                self._now = end
+                continue
+            self._feed_world(end)
+            self._give(end)
+            mcu = self._mcu
+            mcu.run_until(end - self._offset)
+            self._drain()
+            if mcu.halted is not None:
+                self._halt(self._offset + mcu.halt_cycle, mcu.halted)
+                continue
+            self._consume(end)
+            self._now = end
+        return self._output(start, until_cycle)
+
+    def advance_s(self, seconds: float | str) -> RigOutput:
+        """:meth:`advance` by a duration in seconds (rounded up to a whole cycle)."""
+        return self.advance(self._now + self.cycles(seconds, "ceil"))
+
+    def _feed_world(self, end: int) -> None:
+        need = -(-(end + self._lookahead) // self._step) * self._step
+        world = self.world
+        if world.cycle >= need:
+            return
+        c = world.advance(need)
+        if c.edge_cycle.size:
+            self._e_cyc = np.concatenate((self._e_cyc, c.edge_cycle))
+            self._e_line = np.concatenate((self._e_line, c.edge_line))
+            self._e_lvl = np.concatenate((self._e_lvl, c.edge_level))
+        if c.gyro_cycle.size:
+            self._b_cyc = np.concatenate((self._b_cyc, c.gyro_cycle))
+            self._b_val = np.concatenate((self._b_val, c.gyro_value))
+        if c.truth_cycle.size:
+            self._truth.append(
+                Truth(
+                    c.truth_cycle,
+                    c.truth_x_c_m,
+                    c.truth_y_c_m,
+                    c.truth_x_r_m,
+                    c.truth_y_r_m,
+                    c.truth_heading_rad,
+                )
+            )
+
+    def _give(self, end: int) -> None:
+        mcu = self._mcu
+        assert mcu is not None
+        off = self._offset
+        k = int(self._e_cyc.searchsorted(end, "left"))
+        if k > self._e_given:
+            a = self._e_given
+            mcu.gpio.schedule_edges(self._e_cyc[a:k] - off, self._e_line[a:k], self._e_lvl[a:k])
+            self._e_given = k
+        k = int(self._b_cyc.searchsorted(end + self._lookahead, "left"))
+        if k > self._b_given:
+            a = self._b_given
+            mcu.usart1.schedule_rx(self._b_cyc[a:k] - off, self._b_val[a:k])
+            self._b_given = k
+
+    def _consume(self, before: int) -> None:
+        """Forget the world inputs before ``before`` (the MCU has them, or the board is off)."""
+        k = int(self._e_cyc.searchsorted(before, "left"))
+        if k:
+            lines = self._e_line[:k]
+            levels = self._e_lvl[:k]
+            for line in range(4):
+                idx = np.flatnonzero(lines == line)
+                if idx.size:
+                    bit = 1 << line
+                    self._levels = (
+                        (self._levels | bit) if levels[idx[-1]] else (self._levels & ~bit)
+                    )
+            self._e_cyc = self._e_cyc[k:]
+            self._e_line = self._e_line[k:]
+            self._e_lvl = self._e_lvl[k:]
+            self._e_given = max(0, self._e_given - k)
+        k = int(self._b_cyc.searchsorted(before, "left"))
+        if k:
+            self._b_cyc = self._b_cyc[k:]
+            self._b_val = self._b_val[k:]
+            self._b_given = max(0, self._b_given - k)
+
+    def _drain(self) -> None:
+        mcu = self._mcu
+        assert mcu is not None
+        cyc, data = mcu.usart2.drain_tx()
+        if data:
+            self._out_cyc.append(cyc + self._offset)
+            self._out_data.append(data)
+        for t, f in mcu.can1.drain_tx():
+            self._out_can.append((t + self._offset, f))
+
+    def _output(self, start: int, end: int) -> RigOutput:
+        cyc = np.concatenate(self._out_cyc) if self._out_cyc else _EMPTY_I64
+        data = b"".join(self._out_data)
+        can = self._out_can
+        self._out_cyc, self._out_data, self._out_can = [], [], []
+        truth = Truth.concatenate(self._truth)
+        k = int(truth.cycle.searchsorted(end, "left"))
+        self._truth = [truth.select(k, len(truth))] if k < len(truth) else []
+        if k:
+            self._last_truth = truth.select(k - 1, k)
+        return RigOutput(start, end, cyc, data, can, truth.select(0, k))
+
+    # --------------------------------------------------------------------- power
+    def _align(self, cycle: int) -> int:
+        p = self._gyro_period
+        return -(-cycle // p) * p
+
+    def _power_on(self, at: int) -> None:
+        mcu = Mcu(self._mcu_config, flash_image=self._flash_image)
+        if mcu.exti.batch_path is not None:
+            # The firmware's batch form is cheaper than scalar events even for one edge
+            # (measured: 25 % faster at low edge rates); the results are the same either way.
+            mcu.exti.batch_path.min_edges = 1
+        mcu.gpio.set_levels(self._levels)
+        self._mcu = mcu
+        self._offset = at
+        self._power_on_at = None
+        self._e_given = 0
+        # Gyro bytes whose start bit came before power-on are not seen whole: drop them.
+        k = int(self._b_cyc.searchsorted(at + self._lookahead // 2, "left"))
+        self._b_cyc = self._b_cyc[k:]
+        self._b_val = self._b_val[k:]
+        self._b_given = 0
+        self._host_free = at
+        self._can_free = at
+        self._fw = Firmware(mcu, self.options)
+
+    def _halt(self, at: int, reason: str) -> None:
+        mcu = self._mcu
+        assert mcu is not None
+        self._past_stats.append(mcu.stats())
+        self._resets.append((at, reason))
+        self._flash_image = mcu.flash.image()
+        self._consume(at)
+        self._e_given = 0
+        self._b_given = 0
+        self._mcu = None
+        self._fw = None
+        self._now = at
+        if reason == "power cut":
+            restart, self._restart_after_cut = self._restart_after_cut, None
+            self._power_on_at = None if restart is None else self._align(max(restart, at))
+        else:  # a watchdog reset: the board starts again at once
+            self._power_on_at = self._align(at)
+
+    def power_cut(self, cycle: int, *, restart_at: int | None = None) -> None:
+        """Cut the board's power at ``cycle`` (flash keeps its documented partial state).
+
+        Args:
+            cycle: rig cycle of the cut (not before :attr:`now`).
+            restart_at: power on again at this cycle (aligned to the gyro grid); ``None``: stay
+                off until :meth:`power_on`.
+
+        Raises:
+            RigError: the board is off.
+            ScheduleError: ``cycle`` is in the past.
+        """
+        mcu = self.mcu
+        mcu.power_cut(cycle - self._offset)
+        self._restart_after_cut = restart_at
+
+    def power_on(self, cycle: int | None = None) -> None:
+        """Switch a board that is off on again at ``cycle`` (default: now), gyro-aligned.
+
+        Raises:
+            RigError: the board is powered.
+        """
+        if self._mcu is not None:
+            raise RigError("power_on: the board is already powered")
+        self._power_on_at = self._align(max(self._now, self._now if cycle is None else cycle))
+
+    # ---------------------------------------------------------------- host side
+    def host_write(self, data: bytes | bytearray) -> bool:
+        """Send bytes to USART2 RX from now on, back to back at the USART's character time.
+
+        Returns:
+            False (and the bytes are lost) when the board is off.
+        """
+        if not data:
+            return True
+        mcu = self._mcu
+        if mcu is None:
+            self.host_bytes_dropped += len(data)
+            return False
+        char = mcu.usart2.char_cycles
+        start = max(self._now, self._host_free)
+        cycles = start + char * np.arange(1, len(data) + 1, dtype=np.int64)
+        mcu.usart2.schedule_rx(cycles - self._offset, np.frombuffer(bytes(data), np.uint8))
+        self._host_free = int(cycles[-1])
+        return True
+
+    def host_can(self, can_id: int, data: bytes | bytearray, *, extended: bool = False) -> bool:
+        """Put one frame on the CAN bus from now on; it arrives at its end of frame.
+
+        Returns:
+            False (and the frame is lost) when the board is off.
+        """
+        frame = CanFrame(can_id, bytes(data), extended)
+        mcu = self._mcu
+        if mcu is None:
+            self.host_frames_dropped += 1
+            return False
+        bit = mcu.can1.bit_cycles
+        start = max(self._now, self._can_free)
+        eof = start + frame_bits(frame) * bit
+        mcu.can1.inject(eof - self._offset, frame)
+        self._can_free = eof + 3 * bit
+        return True
+
+    def host_send(self, stream: bytes) -> bool:
+        """Send serial-framed bytes on the board's link (CAN: cut into tunnel frames)."""
+        if self.link == "serial":
+            return self.host_write(stream)
+        base = self._fw.can_base_id if self._fw is not None else 0x100
+        ok = True
+        for chunk in tunnel_chunks(stream):
+            ok = self.host_can(base + 9, chunk) and ok
+        return ok
+
+    def request(
+        self, name: str, fields: Mapping[str, int | float] | None = None, seq: int = 0
+    ) -> bool:
+        """Encode a request (SI field values) and send it on the board's link."""
+        return self.host_send(encode(name, fields or {}, seq))
+
+    # -------------------------------------------------------------------- world
+    def command(self, vx_mps: float, vy_mps: float, omega_radps: float) -> None:
+        """Drive the base (body velocity of O_C) from ``ceil_step(now + L)`` on."""
+        self.world.command(vx_mps, vy_mps, omega_radps)
+
+    def release(self) -> None:
+        """Hand the base back to the scenario."""
+        self.world.release()
+
+    def inject_gyro_fault(self, kind: str, count: int = 1) -> None:
+        """Fault the gyro (``crc``, ``drop``, ``stuck``, ``status``, ``stop``, ``resume``)."""
+        self.world.inject_gyro_fault(kind, count)
+
+    # -------------------------------------------------------------- accessors
+    def truth_now(self) -> Truth:
+        """The last ground-truth sample handed out (at or before :attr:`now`)."""
+        return self._last_truth if self._last_truth is not None else Truth.empty()
+
+    def stats(self) -> RigStats:
+        """MCU statistics of the whole run (every power-up)."""
+        parts = list(self._past_stats)
+        if self._mcu is not None:
+            parts.append(self._mcu.stats())
+        return merge_stats(parts, self._resets)
+
+    def firmware_counters(self) -> dict[str, Any]:
+        """The firmware's counters since its last boot (empty while the board is off)."""
+        fw = self._fw
+        if fw is None:
+            return {}
+        core = fw.core
+        enc: dict[str, Any] = {"count_jumps": list(core.count_jumps)}
+        if isinstance(fw._encoders, ExtiEncoders):
+            for axis, dec in zip("xy", fw._encoders.decoders, strict=True):
+                enc[axis] = {"count": dec.count, "illegal": dec.illegal, "still": dec.still}
+        else:
+            raw = core.raw_totals()
+            enc["x"] = {"count": raw.count_x}
+            enc["y"] = {"count": raw.count_y}
+        bias = core.bias()
+        return {
+            "state": fw.state.name,
+            "status": fw.status_word(),
+            "reboots": fw.reboots,
+            "device": fw.counters.as_dict(),
+            "gyro": fw.rx.counters.as_dict(),
+            "gyro_rxne_overruns": fw.gyro_input.overruns,
+            "encoders": enc,
+            "serial_parser": fw.serial_parser.counters.as_dict(),
+            "can_parser": fw.can_parser.counters.as_dict(),
+            "serial_tx": vars(fw.serial_tx.counters).copy(),
+            "can_tx": vars(fw.can_tx.counters).copy(),
+            "store": vars(fw.store.counters).copy(),
+            "bias": {
+                "state": bias.state.name,
+                "steps_done": bias.steps_done,
+                "steps_total": bias.steps_total,
+                "restarts": bias.restarts,
+                "bias_nradps": bias.bias_nradps,
+            },
+        }

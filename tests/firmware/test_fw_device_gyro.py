@@ -1,0 +1,52 @@
+"""Gyro input on the MCU: RXNE and DMA + idle line give the same poses; a gap-free stream."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from firmware_model.firmware import BoardOptions, GyroFrame, encode_frame
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_fw_device_bench import MS, Board, f32
+
+
+def _poses(gyro_input: str) -> tuple[list[tuple[int, ...]], Board]:
+    board = Board(
+        {"bias_time_ms": 20}, options=BoardOptions(gyro_input=gyro_input), yaw_rate_radps=0.7
+    )
+    board.bad_frames = {40}
+    board.run_ms(120)
+    return [tuple(p.fields.values()) for p in board.poses()], board
+
+
+def test_rxne_and_dma_paths_give_the_same_poses() -> None:
+    dma, bd = _poses("dma")
+    rxne, br = _poses("rxne")
+    assert dma == rxne and len(dma) >= 118
+    assert bd.fw.rx.counters == br.fw.rx.counters and bd.fw.rx.counters.crc_errors == 1
+    sd, sr = bd.mcu.stats().irqs, br.mcu.stats().irqs
+    assert sr["USART1"].count > 36 * 110  # one interrupt per byte
+    assert sd["USART1"].count == 119  # one idle-line interrupt per frame (1 .. 119 ms)
+    assert sr["USART1"].cycles > 2 * sd["USART1"].cycles  # and far dearer
+
+
+def test_a_gyro_without_gaps_is_drained_by_the_half_and_complete_interrupts() -> None:
+    board = Board({"bias_time_ms": 0}, gyro=False)
+    u = board.mcu.usart1
+    char = u.char_cycles
+    n = 600  # back to back: one frame every 36 characters, no idle line until the end
+    data = b"".join(
+        encode_frame(GyroFrame((0, 0, f32(1e-4)), (0, 0, 0), 0x77, k & 0x7F, 20)) for k in range(n)
+    )
+    cycles = MS + char * np.arange(1, len(data) + 1, dtype=np.int64)
+    u.schedule_rx(cycles, np.frombuffer(data, np.uint8))
+    board.run_until(int(cycles[-1]) + 5 * MS)
+    st = board.mcu.stats().irqs
+    assert board.fw.rx.counters.frames_ok == n and board.fw.rx.counters.frames_bad == 0
+    assert st["USART1"].count == 1  # the idle line only after the last byte
+    assert st["DMA2_STREAM2"].count == len(data) // 512  # every half of the 1024-byte ring
+    total = board.poses()[-1].fields["heading_rad"]
+    assert abs(total - n * float(np.float32(1e-4))) < 1e-9
