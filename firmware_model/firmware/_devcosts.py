@@ -30,7 +30,7 @@ EDGE = CostTable(
     "EXTI encoder edge (EXTI0..3)",
     legal=(
         6 + _costs.QUAD_EDGE.cycles,
-        "EXTI_PR write (2), GPIOA_IDR read (2), UBFX/BFI to A<<1|B (2), then QUAD_EDGE (17)",
+        "EXTI_PR write (2), GPIOA_IDR read (2), UBFX and BFI to the AB state (2), then QUAD_EDGE (17)",
     ),
     illegal=(
         6 + _costs.QUAD_EDGE_ILLEGAL.cycles,
@@ -182,3 +182,9 @@ PENDSV = CostTable(
     ),
     busy=(10, "a save is running: BUSY nack prepared (10)"),
 )
+
+
+def describe() -> str:
+    """Every device cost table as markdown (docs/firmware.md embeds it; a test compares)."""
+    tables = (EDGE, GYRO, TICK, HOST_RX, TX, FLASH, PENDSV)
+    return "\n\n".join(t.describe() for t in tables)

@@ -228,7 +228,7 @@ class Rig:
                 if on is not None and on < end:
                     end = on
                 self._feed_world(end)
-                self._consume(end)
+                self._consume(end, track_levels=True)
                 self._now = end
                 continue
             self._feed_world(end)
@@ -287,19 +287,22 @@ class Rig:
             mcu.usart1.schedule_rx(self._b_cyc[a:k] - off, self._b_val[a:k])
             self._b_given = k
 
-    def _consume(self, before: int) -> None:
-        """Forget the world inputs before ``before`` (the MCU has them, or the board is off)."""
+    def _consume(self, before: int, *, track_levels: bool = False) -> None:
+        """Forget the world inputs before ``before`` (the MCU has them, or the board is off and
+        they are lost: then ``track_levels`` keeps the pin levels for the next power-on)."""
         k = int(self._e_cyc.searchsorted(before, "left"))
         if k:
-            lines = self._e_line[:k]
-            levels = self._e_lvl[:k]
-            for line in range(4):
-                idx = np.flatnonzero(lines == line)
-                if idx.size:
-                    bit = 1 << line
-                    self._levels = (
-                        (self._levels | bit) if levels[idx[-1]] else (self._levels & ~bit)
-                    )
+            if track_levels:
+                lines = self._e_line[:k]
+                levels = self._e_lvl[:k]
+                for line in range(4):
+                    idx = np.flatnonzero(lines == line)
+                    if idx.size:
+                        bit = 1 << line
+                        if levels[idx[-1]]:
+                            self._levels |= bit
+                        else:
+                            self._levels &= ~bit
             self._e_cyc = self._e_cyc[k:]
             self._e_line = self._e_line[k:]
             self._e_lvl = self._e_lvl[k:]
@@ -325,7 +328,8 @@ class Rig:
         data = b"".join(self._out_data)
         can = self._out_can
         self._out_cyc, self._out_data, self._out_can = [], [], []
-        truth = Truth.concatenate(self._truth)
+        parts = self._truth
+        truth = parts[0] if len(parts) == 1 else Truth.concatenate(parts)
         k = int(truth.cycle.searchsorted(end, "left"))
         self._truth = [truth.select(k, len(truth))] if k < len(truth) else []
         if k:
@@ -363,6 +367,7 @@ class Rig:
         self._past_stats.append(mcu.stats())
         self._resets.append((at, reason))
         self._flash_image = mcu.flash.image()
+        self._levels = mcu.gpio.idr & 0xF  # the pins as the MCU saw them at the halt cycle
         self._consume(at)
         self._e_given = 0
         self._b_given = 0

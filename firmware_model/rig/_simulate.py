@@ -142,7 +142,7 @@ class _Estimate:
         self._t: int | None = None
         self.last: tuple[int, float, float, float] | None = None
         self.pending: list[tuple[int, float, float, float]] = []
-        self.errors_m: list[float] = []
+        self.max_error_m: float | None = None  # worst pose error against truth (memory flat)
 
     def _pose(
         self,
@@ -191,7 +191,9 @@ class _Estimate:
             if ref is None and not final:
                 break
             if ref is not None:
-                self.errors_m.append(math.hypot(x - ref[0], y - ref[1]))
+                err = math.hypot(x - ref[0], y - ref[1])
+                if self.max_error_m is None or err > self.max_error_m:
+                    self.max_error_m = err
             done += 1
         settled, self.pending = rows[:done], rows[done:]
         if self.out is not None and settled:
@@ -352,7 +354,7 @@ def _summary(
             final_heading_deg = math.degrees(dh)
     path_mm = 1000.0 * truth.path_m
     device = counters.get("device", {})
-    errors = est.errors_m
+    worst = est.max_error_m
     return {
         "scenario": rig.world.scenario.name,
         "profile": rig.world.profile.name,
@@ -381,7 +383,7 @@ def _summary(
         "final_heading_error_deg": None
         if final_heading_deg is None
         else round(final_heading_deg, 6),
-        "max_error_mm": round(1000.0 * max(errors), 4) if errors else None,
+        "max_error_mm": None if worst is None else round(1000.0 * worst, 4),
         "path_length_mm": round(path_mm, 3),
         "final_error_pct_of_path": round(100.0 * final_mm / path_mm, 4)
         if final_mm is not None and path_mm > 0
