@@ -30,7 +30,8 @@ EDGE = CostTable(
     "EXTI encoder edge (EXTI0..3)",
     legal=(
         6 + _costs.QUAD_EDGE.cycles,
-        "EXTI_PR write (2), GPIOA_IDR read (2), UBFX and BFI to the AB state (2), then QUAD_EDGE (17)",
+        "EXTI_PR write (2), GPIOA_IDR read (2), UBFX and BFI to the AB state (2), then "
+        "QUAD_EDGE (17)",
     ),
     illegal=(
         6 + _costs.QUAD_EDGE_ILLEGAL.cycles,

@@ -251,7 +251,12 @@ class Firmware:
         mcu.nvic.set_handler(Irq.DMA1_STREAM6, self.serial_tx.on_dma_irq, PRIO_TX)
         # CAN link: only our tunnel identifier passes the filter.
         can = mcu.can1
-        can.set_bitrate(opts.can_bitrate)
+        try:
+            can.set_bitrate(opts.can_bitrate)
+            mcu.usart1.set_baud(opts.gyro_baud)
+            mcu.usart2.set_baud(opts.host_baud)
+        except ValueError as err:
+            raise FirmwareError(f"board clock {mcu.clock.hclk_hz} Hz: {err}") from err
         can.txfp = False
         can.set_filters([(self.can_base_id + OFF_TUNNEL_TO_DEVICE, 0x7FF, False)])
         can.ier = IER_FMPIE0

@@ -59,6 +59,16 @@ _EMPTY_U8 = np.zeros(0, np.uint8)
 LINKS = ("serial", "can")
 
 
+def clock_tree(hclk_hz: int) -> ClockTree:
+    """The STM32F4 clock tree for ``hclk_hz``: the smallest APB prescalers that keep PCLK1 at
+    or below 42 MHz and PCLK2 at or below 84 MHz (RM0090 / DS8626 limits)."""
+
+    def div(limit: int) -> int:
+        return next((d for d in (1, 2, 4, 8, 16) if hclk_hz // d <= limit), 16)
+
+    return ClockTree(hclk_hz, div(42_000_000), div(84_000_000))
+
+
 class Rig:
     """World + MCU + firmware, with the host side of the link.
 
@@ -72,7 +82,8 @@ class Rig:
             programmed into flash at the factory.
         config: factory overrides by parameter name, in the parameter's unit (SI value,
             choice name, or integer), e.g. ``{"bias_time_ms": 200, "integration": "euler"}``.
-        clock_hz: MCU clock (a multiple of 1 MHz and of 10 kHz).
+        clock_hz: MCU clock (whole microseconds and 100 us world steps; the APB prescalers
+            are the smallest that keep PCLK1 <= 42 MHz and PCLK2 <= 84 MHz).
         hardware: overrides of the world's nominal hardware.
         speed_mps: cruise speed of every line and arc of a named scenario.
         gyro_input: ``dma`` or ``rxne`` (firmware build option).
@@ -84,7 +95,8 @@ class Rig:
 
     Raises:
         ValueError: an unknown link, decoder, calibration or option.
-        OpwsError: a bad scenario, profile, hardware field or configuration override.
+        OpwsError: a bad scenario, profile, hardware field or configuration override, or a
+            clock the firmware cannot run its peripherals at.
     """
 
     def __init__(
@@ -120,7 +132,7 @@ class Rig:
         self.factory_config = factory_values(self.world, calibration, decoder, config)
         layout = FlashLayout(timing=flash_timing)  # type: ignore[arg-type]
         self._mcu_config = McuConfig(
-            clock=ClockTree(clock_hz), flash=layout, fast=fast, trace=trace
+            clock=clock_tree(clock_hz), flash=layout, fast=fast, trace=trace
         )
         self._flash_image = factory_flash_image(self.factory_config, layout)
         self._window = seconds_to_cycles(window_s, clock_hz, "ceil")

@@ -89,3 +89,23 @@ def test_reply_latency_on_can() -> None:
     out = rig.advance(rig.now + 10 * MS)
     tunnel = [t for t, f in out.can_frames if f.can_id == 0x108]
     assert tunnel and tunnel[-1] - t0 < 2 * MS  # request and reply, ~2 x 2 frames of ~110 us
+
+
+def test_another_clock_runs_the_same_firmware() -> None:
+    rig = Rig("idle", "ideal", 2, clock_hz=84_000_000, config={"bias_time_ms": 0})
+    assert rig.mcu.clock.apb1_div == 2  # PCLK1 = 42 MHz: 1 Mbit/s CAN and 921 600 baud
+    run(rig, 0.005)
+    rig.request("get_info", {}, 1)
+    r = run(rig, 0.01)
+    info = next(f for f in StreamDecoder().feed(bytes(r.serial)) if f.type == "info")
+    assert info.fields["clock_hz"] == 84_000_000
+    assert abs(info.fields["uptime_us"] - 5_000) < 1_000  # device time in microseconds
+    t = [p[0] for p in r.poses]
+    assert t[0] == 4_000 and t == list(range(4_000, 4_000 + 1_000 * len(t), 1_000))
+
+
+def test_a_clock_without_whole_microseconds_is_refused() -> None:
+    from firmware_model.firmware import FirmwareError
+
+    with pytest.raises(FirmwareError, match="whole microseconds"):
+        Rig("idle", "ideal", 2, clock_hz=100_010_000)
