@@ -6,8 +6,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_model.firmware import BoardOptions
+from firmware_model.mcu import FlashLayout
 from protocol import (
     BY_NAME,
     PARAMS,
@@ -276,3 +279,31 @@ def test_requests_over_the_can_tunnel() -> None:
     tunnel = [f for _t, f in board.can_frames if f.can_id == 0x108]
     assert tunnel and all(1 <= len(f.data) <= 8 for f in tunnel)
     assert board.can_poses and not board.serial_bytes  # the stream is on CAN only
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(st.integers(0x40, 0x4A), st.integers(0, 255)),
+            st.binary(max_size=16),
+        ),
+        min_size=1,
+        max_size=6,
+    )
+)
+def test_any_crc_valid_frame_is_answered_or_ignored_never_a_crash(
+    frames: list[tuple[int, bytes]],
+) -> None:
+    board = Board({"bias_time_ms": 0}, gyro=False, layout=FlashLayout(page_bytes=1024))
+    board.run_ms(2)
+    expect = []
+    for seq, (type_id, payload) in enumerate(frames):
+        board.send(encode_raw_payload(type_id, payload, seq))
+        if type_id >= 0x40:
+            expect.append(seq)
+    board.run_ms(40)  # long enough for a save_config on the small flash pages
+    got = sorted(f.fields["req_seq"] for f in board.replies())
+    assert got == expect  # one reply for every request-range frame, none for the others
+    assert board.fw.counters.not_requests == len(frames) - len(expect)
+    assert board.mcu.halted is None
