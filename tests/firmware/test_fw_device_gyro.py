@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import itertools
+import random
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from firmware_model.firmware import BoardOptions, GyroFrame, encode_frame
+import firmware_model.firmware._gyro as gyro_mod
+from firmware_model.firmware import (
+    BoardOptions,
+    GyroFrame,
+    GyroReceiver,
+    crc32_mpeg2,
+    encode_frame,
+)
+from firmware_model.firmware._crc import crc32_mpeg2_fast
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_fw_device_bench import MS, Board, f32
@@ -50,3 +61,42 @@ def test_a_gyro_without_gaps_is_drained_by_the_half_and_complete_interrupts() ->
     assert st["DMA2_STREAM2"].count == len(data) // 512  # every half of the 1024-byte ring
     total = board.poses()[-1].fields["heading_rad"]
     assert abs(total - n * float(np.float32(1e-4))) < 1e-9
+
+
+def test_whole_frame_fast_path_equals_the_byte_loop_in_state_and_cycles(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """feed_chunk takes whole frames in one piece; forcing the byte loop must give the same
+    deltas, counters, parser state and declared cycles, on streams with garbage, false
+    headers and corrupted frames."""
+    rng = random.Random(9)
+    for _ in range(200):
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(64)))
+        assert crc32_mpeg2_fast(data) == crc32_mpeg2(data)
+    parts = []
+    for s in range(400):
+        r = rng.random()
+        if r < 0.2:
+            parts.append(bytes(rng.randrange(256) for _ in range(rng.randrange(8))))
+        elif r < 0.3:
+            parts.append(b"\xfe\x81\xff\x55" + bytes(rng.randrange(256) for _ in range(10)))
+        f = bytearray(encode_frame(GyroFrame((0, 0, f32(rng.uniform(-0.01, 0.01))), (0, 0, 0),
+                                             0x77, s & 0x7F, 20)))  # fmt: skip
+        if rng.random() < 0.15:
+            f[rng.randrange(36)] ^= 1 << rng.randrange(8)
+        parts.append(bytes(f))
+    stream = b"".join(parts)
+    cuts = [0]
+    while cuts[-1] < len(stream):
+        cuts.append(cuts[-1] + rng.randrange(1, 300))
+
+    def feed() -> tuple[list[int], list[int], object, tuple[int, int]]:
+        deltas: list[int] = []
+        rx = GyroReceiver(lambda d: deltas.append(d) or 14)
+        cycles = [rx.feed_chunk(stream[a:b]) for a, b in itertools.pairwise(cuts)]
+        return deltas, cycles, rx.counters, (rx._n, rx._hunted)
+
+    fast = feed()
+    monkeypatch.setattr(gyro_mod, "crc32_mpeg2_fast", lambda data: -1)  # never matches
+    slow = feed()
+    assert fast == slow and len(fast[0]) > 250
