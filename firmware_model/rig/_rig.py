@@ -140,6 +140,12 @@ class Rig:
             raise ValueError(f"window_s: expected a positive time, got {window_s!r}")
         gyro_char = 10 * clock_hz // self.world.hardware.gyro_baud + 1
         self._lookahead = 2 * gyro_char
+        # USART1's character time as the board sets it (BRR rounded half up, RM0090): a byte
+        # whose start bit (completion - this) precedes a power-on is not received.
+        tree = self._mcu_config.clock
+        pclk2 = clock_hz // tree.apb2_div
+        baud = self.options.gyro_baud
+        self._usart1_char = 10 * ((2 * pclk2 + baud) // (2 * baud)) * tree.apb2_div
         self._step = self.world.step_cycles
         self._gyro_period = clock_hz // self.world.hardware.gyro_rate_hz
         self._now = 0
@@ -365,7 +371,7 @@ class Rig:
         self._power_on_at = None
         self._e_given = 0
         # Gyro bytes whose start bit came before power-on are not seen whole: drop them.
-        k = int(self._b_cyc.searchsorted(at + self._lookahead // 2, "left"))
+        k = int(self._b_cyc.searchsorted(at + self._usart1_char, "left"))
         self._b_cyc = self._b_cyc[k:]
         self._b_val = self._b_val[k:]
         self._b_given = 0
