@@ -123,6 +123,8 @@ class PathTracker:
         tolerance_m: distance to the end of the path at which it is reached.
         pid: the cross-track controller.
         max_correction_mps: bound of the PID's velocity along the normal.
+        hold_gain: once the path is done, the tracker holds the end pose with a proportional
+            command of this gain (1/s), so a base that lags its commands comes back to it.
     """
 
     segments: Sequence[Segment]
@@ -131,6 +133,7 @@ class PathTracker:
     tolerance_m: float = 0.002
     pid: Pid = field(default_factory=Pid)
     max_correction_mps: float = 0.2
+    hold_gain: float = 3.0
     index: int = 0
     cross_track_m: float = 0.0
     _speed: float = 0.0
@@ -150,7 +153,10 @@ class PathTracker:
         return sum(s.length_m for s in self.segments[self.index + 1 :])
 
     def update(self, x_m: float, y_m: float, heading_rad: float, t_s: float) -> DriveCommand:
-        """The command for the pose of the robot centre measured at ``t_s``; zero once done."""
+        """The command for the pose of the robot centre measured at ``t_s``.
+
+        Once the path is done it keeps returning the command that holds the end pose.
+        """
         dt = 0.0 if self._last_t is None else max(0.0, t_s - self._last_t)
         self._last_t = t_s
         while not self.done:
@@ -165,7 +171,7 @@ class PathTracker:
             self.pid.reset()
         if self.done:
             self._speed = 0.0
-            return DriveCommand(0.0, 0.0, 0.0)
+            return self._hold(x_m, y_m, heading_rad)
         seg = self.segments[self.index]
         along, remaining, normal, cross = self._geometry(seg, x_m, y_m)
         self.cross_track_m = cross
@@ -186,6 +192,18 @@ class PathTracker:
         heading_left = _wrap(seg.heading_rad - heading_rad)
         omega = heading_left * speed / remaining if remaining > self.tolerance_m else 0.0
         c, s = math.cos(heading_rad), math.sin(heading_rad)
+        return DriveCommand(c * vx + s * vy, -s * vx + c * vy, omega)
+
+    def _hold(self, x: float, y: float, heading: float) -> DriveCommand:
+        last = self.segments[-1]
+        ex, ey = last.end[0] - x, last.end[1] - y
+        vx, vy = self.hold_gain * ex, self.hold_gain * ey
+        limit = math.sqrt(2 * self.accel_mps2 * math.hypot(ex, ey))
+        norm = math.hypot(vx, vy)
+        if norm > limit > 0:
+            vx, vy = vx * limit / norm, vy * limit / norm
+        omega = self.hold_gain * _wrap(last.heading_rad - heading)
+        c, s = math.cos(heading), math.sin(heading)
         return DriveCommand(c * vx + s * vy, -s * vx + c * vy, omega)
 
     def _geometry(

@@ -16,6 +16,7 @@ from protocol.errors import OpwsError
 
 #: Subcommand name -> (module under ``tools.commands``, one-line help).
 COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo", "the paper's line driven closed loop on the simulated board, end to end"),
     "decode": ("decode", "decode a raw serial capture or a CAN log, one line per frame"),
     "info": ("info", "show a device's identity, versions and stream settings"),
     "monitor": ("monitor", "live view of a device: rate, pose, velocity, status, link statistics"),
@@ -26,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "protocol-files": ("protocol_files", "regenerate the DBC, test vectors and PROTOCOL.md tables"),
     "vectors": ("vectors", "write or re-check the fixed-point firmware's golden test vectors"),
     "simulate": ("simulate", "world + MCU + firmware, no host: capture, truth, estimate, stats"),
+    "serve": ("serve", "serve the simulated board on a pty, TCP or slcan port, in real time"),
 }
 
 

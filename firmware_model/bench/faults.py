@@ -229,3 +229,25 @@ class FaultyLink:
         out[first[twice] + 1] = byte[twice]
         self.counters.bytes_out += len(out)
         return out.tobytes()
+
+    def apply_frames(self, frames: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+        """CAN frames through the link: ``drop`` and ``dup`` act per frame (a CAN controller
+        discards a frame with a bit error, so bit-level faults do not apply)."""
+        n = len(frames)
+        self.counters.bytes_in += n
+        spec = self.spec
+        if n == 0 or not (spec.drop or spec.dup):
+            self.counters.bytes_out += n
+            return frames
+        u = self._rng.random((n, _DRAWS))
+        out: list[tuple[int, bytes]] = []
+        for frame, (_, drop, dup, *_rest) in zip(frames, u.tolist(), strict=True):
+            if drop < spec.drop:
+                self.counters.dropped += 1
+                continue
+            out.append(frame)
+            if dup < spec.dup:
+                self.counters.duplicated += 1
+                out.append(frame)
+        self.counters.bytes_out += len(out)
+        return out

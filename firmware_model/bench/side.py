@@ -6,8 +6,9 @@ parsed with ``json.loads``, checked field by field, and refused with an error li
 
 - **drive** takes body-velocity commands for the simulated base, so a host-side controller can
   close the loop: ``{"vx_mps": 0.5, "vy_mps": 0.0, "omega_radps": 0.1}`` (robot centre, body
-  frame) or ``{"release": true}`` (back to the scenario); each is answered with
-  ``{"ok": true, "t_s": ...}`` or ``{"error": "..."}``.
+  frame), ``{"release": true}`` (back to the scenario) or ``{"gyro_fault": "crc", "count": 5}``
+  (a fault of the simulated gyro); each is answered with ``{"ok": true, "t_s": ...}`` or
+  ``{"error": "..."}``.
 - **truth** streams ground truth to every connected client: ``{"type": "truth", ...}`` lines at
   the configured rate and ``{"type": "board", ...}`` lines with the board's CPU load and counters.
 """
@@ -29,14 +30,19 @@ MAX_SPEED_MPS = 10.0
 MAX_RATE_RADPS = 50.0
 
 
+GYRO_FAULTS = ("crc", "drop", "stuck", "status", "stop", "resume")
+
+
 @dataclass(frozen=True)
 class DriveCommand:
-    """One drive request: a body velocity of the robot centre, or a release."""
+    """One drive request: a body velocity of the robot centre, a release, or a gyro fault."""
 
     vx_mps: float = 0.0
     vy_mps: float = 0.0
     omega_radps: float = 0.0
     release: bool = False
+    gyro_fault: str | None = None
+    count: int = 1
 
 
 def parse_drive(line: bytes) -> DriveCommand:
@@ -51,6 +57,13 @@ def parse_drive(line: bytes) -> DriveCommand:
         raise ValueError("not a JSON object")
     if obj.get("release") is True and set(obj) == {"release"}:
         return DriveCommand(release=True)
+    if "gyro_fault" in obj:
+        kind, count = obj.get("gyro_fault"), obj.get("count", 1)
+        if kind not in GYRO_FAULTS or set(obj) - {"gyro_fault", "count"}:
+            raise ValueError(f"gyro_fault: expected one of {', '.join(GYRO_FAULTS)}, got {kind!r}")
+        if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 100_000:
+            raise ValueError(f"count: expected 1..100000, got {count!r}")
+        return DriveCommand(gyro_fault=kind, count=count)
     allowed = {"vx_mps": MAX_SPEED_MPS, "vy_mps": MAX_SPEED_MPS, "omega_radps": MAX_RATE_RADPS}
     unknown = sorted(set(obj) - set(allowed))
     if unknown:

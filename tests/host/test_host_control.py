@@ -72,6 +72,15 @@ def test_arc_is_followed_at_its_radius():
     assert worst < 0.01
 
 
+def test_after_the_end_it_holds_the_end_pose():
+    tracker = paper_line(0.8)
+    drive(tracker)
+    # Pushed 5 cm past the end, the hold command points back at it.
+    cmd = tracker.update(2.05, 2.05, 0.0, 100.0)
+    assert cmd.vx_mps < 0 and cmd.vy_mps < 0
+    assert tracker.update(2.0, 2.0, 0.0, 100.1) == type(cmd)(0.0, 0.0, 0.0)
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="segments"):
         PathTracker([])

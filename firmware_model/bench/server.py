@@ -1,0 +1,325 @@
+"""``opws serve``: the rig exposed on a host port, paced to the wall clock.
+
+The loop, every millisecond or so of wall time:
+
+1. host bytes (or CAN frames) that arrived on the port go into the board at the rig's current
+   cycle; drive-channel commands go to the world;
+2. the rig advances to the simulated time the wall clock asks for (``speed`` × elapsed wall
+   time), in one call, so the rig picks its own windows;
+3. what the board transmitted goes out on the port (through the fault-injecting link), and
+   ground truth to the truth channel.
+
+When the rig cannot keep up, the lag is measured every loop; each time it exceeds
+``LAG_LIMIT_S`` that is counted and said once on stderr (never silent). ``free_run`` drops the
+pacing: the rig runs as fast as it can and the port applies back-pressure, so a reader sees
+every byte; with a seed, what the board sends is then identical run after run.
+"""
+
+from __future__ import annotations
+
+import select
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from firmware_model.bench.faults import FaultSpec, FaultyLink
+from firmware_model.bench.ports import PtyPort, SlcanPort, TcpPort, VirtualCanPort
+from firmware_model.bench.side import DriveChannel, DriveCommand, TruthChannel
+from firmware_model.rig import Rig
+from protocol.errors import OpwsError
+
+LAG_LIMIT_S = 0.05
+#: Longest simulated time the rig is advanced by in one loop when paced (s).
+MAX_STEP_S = 0.05
+#: Simulated time per loop when free-running (s).
+FREE_RUN_STEP_S = 0.01
+PORT_FORMS = "pty, tcp:PORT (tcp:0 picks a free port), slcan, virtual:CHANNEL"
+
+
+class ServeError(OpwsError, ValueError):
+    """A bad ``opws serve`` option; the message names it and the valid forms."""
+
+
+@dataclass(frozen=True)
+class ServeOptions:
+    """What to serve and how.
+
+    Attributes:
+        link: ``serial`` or ``can``.
+        port: ``pty``, ``tcp:PORT``, ``slcan`` or ``virtual:CHANNEL`` (see :data:`PORT_FORMS`).
+        scenario, profile, seed: the world.
+        speed: simulated seconds per wall second (ignored when ``free_run``).
+        free_run: run as fast as possible with back-pressure on the port.
+        faults: what the link between board and host does to the bytes.
+        calibration, decoder, config: the board's factory setup (see :class:`Rig`).
+        truth_rate_hz: ground-truth lines per simulated second.
+        duration_s: stop after this much simulated time (``None``: until stopped).
+        capture: file receiving every byte the board transmitted (serial links), before faults.
+    """
+
+    link: str = "serial"
+    port: str = "pty"
+    scenario: str = "idle"
+    profile: str = "paper"
+    seed: int = 0
+    speed: float = 1.0
+    free_run: bool = False
+    faults: FaultSpec = field(default_factory=FaultSpec)
+    calibration: str = "true"
+    decoder: str = "timer"
+    config: dict[str, int | float | str] = field(default_factory=dict)
+    truth_rate_hz: float = 100.0
+    duration_s: float | None = None
+    capture: Path | None = None
+
+
+@dataclass
+class ServeReport:
+    """What a serve run did, for the caller and for tests.
+
+    Attributes:
+        sim_s: simulated time run.
+        wall_s: wall time run.
+        behind: times the pacing fell more than LAG_LIMIT_S behind the wall clock.
+        worst_lag_s: the largest lag measured.
+        bytes_out, frames_out: what the board transmitted (serial bytes, CAN frames).
+        host_bytes_in, host_frames_in: what the host sent to the board.
+        unplugs: unplug windows carried out.
+    """
+
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    behind: int = 0
+    worst_lag_s: float = 0.0
+    bytes_out: int = 0
+    frames_out: int = 0
+    host_bytes_in: int = 0
+    host_frames_in: int = 0
+    unplugs: int = 0
+    counters: dict[str, Any] = field(default_factory=dict)
+
+
+def _open_port(options: ServeOptions, base: int) -> PtyPort | TcpPort | SlcanPort | VirtualCanPort:
+    kind, _, arg = options.port.partition(":")
+    if options.link == "serial":
+        if kind == "pty" and not arg:
+            return PtyPort()
+        if kind == "tcp":
+            try:
+                number = int(arg)
+            except ValueError:
+                raise ServeError(
+                    f"--port {options.port}: expected tcp:PORT; valid: {PORT_FORMS}"
+                ) from None
+            if not 0 <= number <= 65535:
+                raise ServeError(f"--port {options.port}: port expected 0..65535")
+            return TcpPort(number)
+        raise ServeError(f"--port {options.port} does not fit --link serial; valid: pty, tcp:PORT")
+    if kind == "slcan" and not arg:
+        return SlcanPort(base)
+    if kind == "virtual" and arg:
+        return VirtualCanPort(arg, base)
+    raise ServeError(
+        f"--port {options.port} does not fit --link can; valid: slcan, virtual:CHANNEL"
+    )
+
+
+class BenchServer:
+    """The rig behind a host port, with the drive and truth side channels."""
+
+    def __init__(self, options: ServeOptions, log: IO[str] | None = None) -> None:
+        if options.speed <= 0 and not options.free_run:
+            raise ServeError(f"--speed: expected a factor > 0, got {options.speed}")
+        if options.link == "can" and (
+            options.faults.ber or options.faults.insert or options.faults.burst_rate
+        ):
+            raise ServeError(
+                "--faults on a CAN link: only drop, dup and unplug apply (frames carry a CRC)"
+            )
+        self.options = options
+        self.log = log if log is not None else sys.stderr
+        self.rig = Rig(
+            options.scenario,
+            options.profile,
+            options.seed,
+            link=options.link,
+            decoder=options.decoder,
+            calibration=options.calibration,
+            config=options.config,
+        )
+        base = int(self.rig.factory_config.get("can_base_id", 0x100))
+        self.port = _open_port(options, base)
+        self.faulty = FaultyLink(options.faults)
+        self.drive = DriveChannel(self._apply_drive)
+        self.truth = TruthChannel()
+        self.report = ServeReport()
+        self._stop = threading.Event()
+        self._capture = options.capture.open("wb") if options.capture else None
+        self._next_truth = 0
+        self._truth_period = max(1, round(self.rig.clock_hz / options.truth_rate_hz))
+        self._next_board = 0
+        self._unplugged = False
+
+    # -------------------------------------------------------------------- info
+    @property
+    def urls(self) -> dict[str, str]:
+        """``host``, ``drive`` and ``truth`` URLs."""
+        return {"host": self.port.url, "drive": self.drive.url, "truth": self.truth.url}
+
+    def stop(self) -> None:
+        """Ask the loop to end (thread-safe; also what SIGINT/SIGTERM do)."""
+        self._stop.set()
+
+    # ---------------------------------------------------------------- side channel
+    def _apply_drive(self, command: DriveCommand) -> float:
+        if command.gyro_fault is not None:
+            self.rig.inject_gyro_fault(command.gyro_fault, command.count)
+        elif command.release:
+            self.rig.release()
+        else:
+            self.rig.command(command.vx_mps, command.vy_mps, command.omega_radps)
+        return self.rig.time_s
+
+    # ------------------------------------------------------------------- loop
+    def run(self) -> ServeReport:
+        """Serve until :meth:`stop` or the duration; return what happened."""
+        opts = self.options
+        rig = self.rig
+        end_cycle = None if opts.duration_s is None else rig.cycles(opts.duration_s, "ceil")
+        if opts.free_run and isinstance(self.port, TcpPort):
+            while not self._stop.is_set() and not self.port.wait_for_client(0.1):
+                self.drive.poll()
+        wall0 = time.monotonic()
+        sim0 = rig.now
+        free_step = rig.cycles(FREE_RUN_STEP_S, "ceil")
+        max_step = rig.cycles(MAX_STEP_S, "ceil")
+        lagging = False
+        try:
+            while not self._stop.is_set():
+                if end_cycle is not None and rig.now >= end_cycle:
+                    break
+                self._service_inputs()
+                if opts.free_run:
+                    target = rig.now + free_step
+                else:
+                    elapsed = time.monotonic() - wall0
+                    target = sim0 + round(elapsed * opts.speed * rig.clock_hz)
+                    lag_s = (target - rig.now) / rig.clock_hz / opts.speed
+                    self.report.worst_lag_s = max(self.report.worst_lag_s, lag_s)
+                    if lag_s > LAG_LIMIT_S and not lagging:
+                        lagging = True
+                        self.report.behind += 1
+                        print(
+                            f"opws serve: pacing behind the wall clock by {1000 * lag_s:.0f} ms "
+                            f"(time {self.report.behind}); the simulation runs slower than "
+                            f"--speed {opts.speed:g}",
+                            file=self.log,
+                            flush=True,
+                        )
+                    elif lag_s < LAG_LIMIT_S / 2:
+                        lagging = False
+                    target = min(target, rig.now + max_step)
+                if end_cycle is not None:
+                    target = min(target, end_cycle)
+                if target > rig.now:
+                    self._deliver(rig.advance(target), block=opts.free_run)
+                if not opts.free_run:
+                    self._wait(0.001)
+        finally:
+            self.report.sim_s = (rig.now - sim0) / rig.clock_hz
+            self.report.wall_s = time.monotonic() - wall0
+            self.report.counters = self._counters()
+        return self.report
+
+    def _wait(self, timeout_s: float) -> None:
+        fds = [*self.drive.server.filenos()]
+        fileno = self.port.fileno()
+        if fileno is not None:
+            fds.append(fileno)
+        select.select(fds, [], [], timeout_s)
+
+    def _service_inputs(self) -> None:
+        self.drive.poll()
+        self._unplug_schedule()
+        rig = self.rig
+        if isinstance(self.port, (SlcanPort, VirtualCanPort)):
+            frames = self.port.read_frames()
+            for can_id, data in frames:
+                rig.host_can(can_id, data)
+            self.report.host_frames_in += len(frames)
+        else:
+            data = self.port.read()
+            if data:
+                rig.host_write(data)
+                self.report.host_bytes_in += len(data)
+
+    def _unplug_schedule(self) -> None:
+        unplugged = self.options.faults.unplugged(self.rig.time_s)
+        if unplugged and not self._unplugged:
+            self.port.unplug()
+            self.report.unplugs += 1
+        elif not unplugged and self._unplugged:
+            self.port.replug()
+        self._unplugged = unplugged
+
+    def _deliver(self, out: Any, block: bool) -> None:
+        if self.options.link == "serial":
+            data = out.serial_data
+            self.report.bytes_out += len(data)
+            if self._capture is not None:
+                self._capture.write(data)
+            if data:
+                self.port.write(self.faulty.apply(data), block)  # type: ignore[union-attr]
+        else:
+            frames = [(frame.can_id, bytes(frame.data)) for _cycle, frame in out.can_frames]
+            self.report.frames_out += len(frames)
+            frames = self.faulty.apply_frames(frames)
+            if frames:
+                self.port.write_frames(frames, block)  # type: ignore[union-attr]
+        self._publish_truth(out.truth)
+
+    def _publish_truth(self, truth: Any) -> None:
+        rig = self.rig
+        if len(truth) and truth.cycle[-1] >= self._next_truth:
+            k = len(truth) - 1
+            self._next_truth = int(truth.cycle[k]) + self._truth_period
+            self.truth.publish(
+                {
+                    "type": "truth",
+                    "t_s": int(truth.cycle[k]) / rig.clock_hz,
+                    "cycle": int(truth.cycle[k]),
+                    "x_m": float(truth.x_c_m[k]),
+                    "y_m": float(truth.y_c_m[k]),
+                    "heading_rad": float(truth.heading_rad[k]),
+                    "odometer_x_m": float(truth.x_r_m[k]),
+                    "odometer_y_m": float(truth.y_r_m[k]),
+                }
+            )
+        if rig.now >= self._next_board:
+            self._next_board = rig.now + rig.clock_hz
+            self.truth.publish({"type": "board", "t_s": rig.time_s, **self._counters()})
+
+    def _counters(self) -> dict[str, Any]:
+        rig = self.rig
+        stats = rig.stats()
+        fw = rig.firmware_counters()
+        return {
+            "cpu_load": stats.cpu_load,
+            "lost_edges": sum(stats.lost_edges),
+            "uart_overruns": sum(stats.usart_overruns.values()),
+            "state": fw.get("state", "OFF"),
+            "behind": self.report.behind,
+            "faults": vars(self.faulty.counters).copy(),
+        }
+
+    def close(self) -> None:
+        """Close the port, the side channels and the capture (idempotent)."""
+        self.port.close()
+        self.drive.close()
+        self.truth.close()
+        if self._capture is not None:
+            self._capture.close()
+            self._capture = None
