@@ -69,7 +69,7 @@ class ServeOptions:
     free_run: bool = False
     faults: FaultSpec = field(default_factory=FaultSpec)
     calibration: str = "true"
-    decoder: str = "timer"
+    decoder: str = "exti"
     config: dict[str, int | float | str] = field(default_factory=dict)
     truth_rate_hz: float = 100.0
     duration_s: float | None = None

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"opws demo: {setup.replace('`', '')}", flush=True)
     serve_args = [
         "--port", "pty", "--scenario", "idle", "--profile", args.profile, "--seed", str(args.seed),
-        "--calibration", args.calibration, "--truth-rate", "1000", "--config", "bias_time_ms=1000",
+        "--calibration", args.calibration, "--truth-rate", "1000", "--set", "bias_time_ms=1000",
     ]  # fmt: skip
     try:
         board = Board.start(serve_args)

@@ -38,14 +38,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--faults", default="", help="link faults, e.g. ber=1e-5,drop=1e-4,unplug=3+1"
     )
     parser.add_argument("--calibration", choices=("identity", "true"), default="true")
-    parser.add_argument("--decoder", choices=("exti", "timer"), default="timer")
     parser.add_argument(
-        "--config",
+        "--decoder",
+        choices=("exti", "timer"),
+        default="exti",
+        help="encoder decoding: EXTI edge interrupts (default, as opws simulate) or timers",
+    )
+    parser.add_argument(
+        "--set",
         type=_name_value,
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="factory configuration override (repeatable), e.g. bias_time_ms=500",
+        help="factory configuration override in the parameter's unit (repeatable), "
+        "e.g. bias_time_ms=500",
     )
     parser.add_argument("--duration", type=float, default=None, help="stop after S simulated s")
     parser.add_argument("--capture", type=Path, default=None, help="write what the board sent")
@@ -72,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             faults=FaultSpec.parse(args.faults),
             calibration=args.calibration,
             decoder=args.decoder,
-            config=dict(args.config),
+            config=dict(args.set),
             truth_rate_hz=args.truth_rate,
             duration_s=args.duration,
             capture=args.capture,
