@@ -16,6 +16,7 @@ import select
 import socket
 import tempfile
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -67,6 +68,25 @@ class FramePort(Protocol):
     def unplug(self) -> None: ...
     def replug(self) -> None: ...
     def close(self) -> None: ...
+
+
+def _pump(
+    data: bytes, send: Callable[[memoryview], int], fd: int, block: bool, counters: PortCounters
+) -> None:
+    """Write ``data`` with ``send`` (bytes taken, 0 when full, -1 when gone); without ``block``
+    what does not fit now is dropped and counted, with it we wait until the reader takes it."""
+    view = memoryview(data)
+    while view:
+        n = send(view)
+        if n < 0:
+            break
+        counters.bytes_out += n
+        view = view[n:]
+        if view and block:
+            select.select([], [fd], [], 0.05)
+        elif view:
+            break
+    counters.dropped += len(view)
 
 
 class PtyPort:
@@ -134,24 +154,19 @@ class PtyPort:
         if self._master < 0:
             self.counters.dropped += len(data)
             return
-        view = memoryview(data)
-        while view:
+        master = self._master
+
+        def send(view: memoryview) -> int:
             try:
-                n = os.write(self._master, view)
+                return os.write(master, view)
             except BlockingIOError:
-                n = 0
+                return 0
             except OSError as err:
-                if err.errno != errno.EIO:
+                if err.errno != errno.EIO:  # EIO: the host side is closed for a moment
                     raise
-                n = 0
-            self.counters.bytes_out += n
-            view = view[n:]
-            if not view:
-                break
-            if not block:
-                self.counters.dropped += len(view)
-                break
-            select.select([], [self._master], [], 0.05)
+                return 0
+
+        _pump(data, send, master, block, self.counters)
 
     def close(self) -> None:
         self.unplug()
@@ -254,24 +269,18 @@ class TcpPort:
         if self._client is None:
             self.counters.dropped += len(data)
             return
-        view = memoryview(data)
-        while view:
+        client = self._client
+
+        def send(view: memoryview) -> int:
             try:
-                n = self._client.send(view)
+                return client.send(view)
             except (BlockingIOError, InterruptedError):
-                n = 0
+                return 0
             except OSError:
-                self._drop_client()
-                self.counters.dropped += len(view)
-                return
-            self.counters.bytes_out += n
-            view = view[n:]
-            if not view:
-                break
-            if not block:
-                self.counters.dropped += len(view)
-                break
-            select.select([], [self._client], [], 0.05)
+                self._drop_client()  # the host went away: the rest is lost
+                return -1
+
+        _pump(data, send, client.fileno(), block, self.counters)
 
     def close(self) -> None:
         self.unplug()
