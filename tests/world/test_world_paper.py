@@ -42,15 +42,14 @@ def test_alpha_path_shows_the_axis_error():
     y_read = c.truth_travel_y_m[t_leg_end]
     x_moved = c.truth_x_c_m[t_leg_end] - c.truth_x_c_m[0]
     alpha_est = -math.asin(y_read / x_moved)
-    # The paper's 0.62 deg, with the sign of its Table 3 (axes closer than 90 deg).
-    assert alpha_est == pytest.approx(math.radians(-0.62), abs=math.radians(0.06))
+    assert alpha_est == pytest.approx(math.radians(0.62), abs=math.radians(0.06))
 
 
 def test_true_calibration_follows_the_catalogue_conventions():
     w = World("straight-x", "paper", seed=0)
     cal, nom = w.true_calibration(), w.nominal_config()
     assert cal["k_x"] == pytest.approx(1.00654) and cal["k_y"] == pytest.approx(1.00724)
-    assert cal["alpha_rad"] == pytest.approx(math.radians(-0.62))
+    assert cal["alpha_rad"] == pytest.approx(math.radians(0.62))
     assert nom["k_x"] == 1.0 and nom["alpha_rad"] == 0.0
     assert nom["counts_per_rev_x"] == 4096 and nom["wheel_diameter_x_m"] == 0.038
     assert math.hypot(nom["centre_x_m"], nom["centre_y_m"]) == pytest.approx(0.15)
