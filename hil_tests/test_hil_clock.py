@@ -1,0 +1,75 @@
+"""Device timestamps map to host time on every link.
+
+The truth channel is an independent clock path: the board publishes the truth of simulated
+time T in the same loop that sends the poses of T, over its own TCP socket. So the host's
+mapping of device time T (``host.Device.clock``) must agree with when the truth of T arrived,
+to within the loop's granularity, and, paced at speed 1, the device clock must run at the
+host clock's rate.
+"""
+
+from __future__ import annotations
+
+import statistics
+
+import pytest
+from hilbench import HostSession, Scoreboard
+
+pytestmark = pytest.mark.hil
+
+#: Largest |arrival of the truth of T - mapped host time of T| at the envelope, s: the serve
+#: loop runs every ~1 ms; an slcan frame line takes longer to reach the host than a TCP line.
+OFFSET_TOLERANCE_S = 0.010
+#: Largest drift believed of a board paced at speed 1 over a 5 s fit, ppm: a 0.25 s bin's
+#: minimum delay jitters by up to ~0.5 ms on slcan (0.1 ms on the others), i.e. up to
+#: ~200 ppm over the span; the host clamps at 500 ppm, so a clamped estimate fails.
+DRIFT_BOUND_PPM = 400.0
+#: Median delay of a pose above its mapped host time, s (a pose is not a backlog).
+MEDIAN_DELAY_S = 0.020
+SPAN_S = 5.0
+
+
+def _truth_drift_ppm(times: list[float], offsets: list[float]) -> float:
+    """Rate of host time against simulated time from the truth channel alone: the smallest
+    delay in the first and in the last third of the window, and the time between them."""
+    t0, t1 = times[0], times[-1]
+    third = (t1 - t0) / 3
+    a = min(y for t, y in zip(times, offsets, strict=True) if t < t0 + third)
+    b = min(y for t, y in zip(times, offsets, strict=True) if t > t1 - third)
+    return (b - a) / (2 * third) * 1e6
+
+
+def test_device_time_maps_to_host_time(session: HostSession) -> None:
+    dev, monitor, truth = session.dev, session.monitor, session.truth
+    sb = Scoreboard(f"clock on {session.board.link}")
+    monitor.wait_ready()
+    behind_before = max((b["behind"] for b in truth.boards()), default=0)
+    poses = monitor.wait_span(SPAN_S, since=monitor.count)
+    for _ in range(3):
+        dev.ping()  # pongs carry the full 64-bit uptime: samples of their own
+    est = dev.clock
+    assert est is not None, "no clock mapping after 5 s of poses"
+    t0, t1 = poses[0].t_device_s, poses[-1].t_device_s
+    samples = [s for s in truth.samples() if t0 <= s.t_s <= t1]
+    sb.check(len(samples) > 100 * SPAN_S, f"only {len(samples)} truth samples")
+
+    # Offset: the truth of T arrives when the mapping says T happened, at the envelope.
+    arrival = [s.t_host_s - est.to_host_s(s.t_s) for s in samples]
+    sb.at_most(abs(min(arrival)), OFFSET_TOLERANCE_S, "truth arrival vs mapped time (s)")
+    delays = [p.t_host_s - est.to_host_s(p.t_device_s) for p in poses]
+    sb.at_most(statistics.median(delays), MEDIAN_DELAY_S, "median pose delay (s)")
+    sb.check(min(delays) > -OFFSET_TOLERANCE_S, f"a pose {min(delays)} s before its time")
+
+    # Drift: the same rate as the truth channel sees, and ~0 while the pacing keeps up.
+    times = [s.t_s for s in samples]
+    truth_drift = _truth_drift_ppm(times, [s.t_host_s - s.t_s for s in samples])
+    sb.at_most(abs(est.drift_ppm - truth_drift), DRIFT_BOUND_PPM, "drift vs truth's (ppm)")
+    behind = max((b["behind"] for b in truth.boards()), default=0) - behind_before
+    if behind == 0:
+        sb.at_most(abs(est.drift_ppm), DRIFT_BOUND_PPM, "drift at speed 1 (ppm)")
+    sb.figures.update(
+        drift_ppm=round(est.drift_ppm, 1),
+        truth_drift_ppm=round(truth_drift, 1),
+        truth_ahead_ms=round(-1e3 * min(arrival), 3),
+        behind=behind,
+    )
+    sb.assert_clean()
