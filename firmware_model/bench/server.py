@@ -17,6 +17,7 @@ every byte; with a seed, what the board sends is then identical run after run.
 
 from __future__ import annotations
 
+import math
 import select
 import sys
 import threading
@@ -127,12 +128,25 @@ def _open_port(options: ServeOptions, base: int) -> PtyPort | TcpPort | SlcanPor
     )
 
 
+def _positive(value: float) -> bool:
+    """Whether ``value`` is a finite number above 0 (NaN and infinities are not)."""
+    return math.isfinite(value) and value > 0
+
+
 class BenchServer:
     """The rig behind a host port, with the drive and truth side channels."""
 
     def __init__(self, options: ServeOptions, log: IO[str] | None = None) -> None:
-        if options.speed <= 0 and not options.free_run:
-            raise ServeError(f"--speed: expected a factor > 0, got {options.speed}")
+        if not options.free_run and not _positive(options.speed):
+            raise ServeError(f"--speed: expected a finite factor > 0, got {options.speed}")
+        if not _positive(options.truth_rate_hz):
+            raise ServeError(
+                f"--truth-rate: expected a finite rate > 0 in lines/s, got {options.truth_rate_hz}"
+            )
+        if options.duration_s is not None and not _positive(options.duration_s):
+            raise ServeError(
+                f"--duration: expected a finite time > 0 in s, got {options.duration_s}"
+            )
         if options.link == "can" and (
             options.faults.ber or options.faults.insert or options.faults.burst_rate
         ):
