@@ -53,6 +53,7 @@ REFUSED = {
     "set-range": ["--set", "bias_time_ms=-5"],
     "set-value": ["--set", "bias_time_ms=abc"],
     "seed": ["--seed", "-1"],
+    "capture-folder": ["--capture", "/nonexistent-folder/capture.bin"],
 }
 #: Refused by argparse: its usage block, then one error line; still exit 2, no traceback.
 USAGE = {

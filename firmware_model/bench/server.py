@@ -17,6 +17,7 @@ every byte; with a seed, what the board sends is then identical run after run.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import select
 import sys
@@ -128,6 +129,15 @@ def _open_port(options: ServeOptions, base: int) -> PtyPort | TcpPort | SlcanPor
     )
 
 
+def _open_capture(path: Path | None) -> IO[bytes] | None:
+    if path is None:
+        return None
+    try:
+        return path.open("wb")
+    except OSError as err:
+        raise ServeError(f"--capture {path}: {err.strerror}") from err
+
+
 def _positive(value: float) -> bool:
     """Whether ``value`` is a finite number above 0 (NaN and infinities are not)."""
     return math.isfinite(value) and value > 0
@@ -165,13 +175,21 @@ class BenchServer:
             config=options.config,
         )
         base = int(self.rig.factory_config.get("can_base_id", 0x100))
-        self.port = _open_port(options, base)
+        # Whatever fails below closes what was opened before it: a refused option must not
+        # leave a pty folder, a listening socket or an open capture behind.
+        with contextlib.ExitStack() as opened:
+            self._capture = _open_capture(options.capture)
+            if self._capture is not None:
+                opened.callback(self._capture.close)
+            self.port = _open_port(options, base)
+            opened.callback(self.port.close)
+            self.drive = DriveChannel(self._apply_drive)
+            opened.callback(self.drive.close)
+            self.truth = TruthChannel()
+            opened.pop_all()
         self.faulty = FaultyLink(options.faults)
-        self.drive = DriveChannel(self._apply_drive)
-        self.truth = TruthChannel()
         self.report = ServeReport()
         self._stop = threading.Event()
-        self._capture = options.capture.open("wb") if options.capture else None
         self._next_truth = 0
         self._truth_period = max(1, round(self.rig.clock_hz / options.truth_rate_hz))
         self._next_board = 0
