@@ -78,6 +78,9 @@ class ExtiEncoders:
         self._mcu = mcu
         idr = mcu.gpio.idr
         self.decoders = (QuadratureDecoder(ab_of(idr, 0)), QuadratureDecoder(ab_of(idr, 1)))
+        self._spec: list[tuple[Any, ...]] = []
+        self._at = 0
+        self._last: tuple[int, ...] = ()
 
     def install(self) -> None:
         """Unmask lines 0..3 on both edges and register the handlers (with the batch form)."""
@@ -122,6 +125,79 @@ class ExtiEncoders:
     def restore(self, state: Any) -> None:
         for d, (st, count, illegal, still) in zip(self.decoders, state, strict=True):
             d.state, d.count, d.illegal, d.still = st, count, illegal, still
+
+    # ---- prefix form (ExtiBatchPrefix): one evaluation per plan, applied pass by pass ----
+
+    def _fields(self) -> tuple[int, ...]:
+        dx, dy = self.decoders
+        return (dx.state, dx.count, dx.illegal, dx.still, dy.state, dy.count, dy.illegal, dy.still)
+
+    def speculate(
+        self, irqs: NDArray[np.int64], idr: NDArray[np.int64], starts: NDArray[np.int64]
+    ) -> NDArray[np.int64]:
+        """Each run's cost, as :meth:`run_batch` gives, without applying the runs: each
+        decoder's state after every prefix of them is kept for :meth:`advance`."""
+        n = irqs.size
+        costs = np.full(n, _LEGAL, np.int64)
+        is_y = irqs >= Irq.EXTI2
+        spec = []
+        for a, dec in enumerate(self.decoders):
+            sel = is_y if a else ~is_y
+            idx = np.flatnonzero(sel)
+            m = idx.size
+            key = np.empty(m + 1, np.int64)
+            key[0] = dec.state
+            key[1:] = _AB_OF[(idr[idx] >> (2 * a)) & 3]
+            tr = (key[:-1] << 2) | key[1:]
+            runs = np.zeros(n + 1, np.int64)  # runs of this axis among the first k
+            np.cumsum(sel, out=runs[1:])
+            move = np.zeros(m + 1, np.int64)
+            np.cumsum(_MOVE[tr], out=move[1:])
+            bad = _IS_ILLEGAL[tr]
+            n_bad = np.zeros(m + 1, np.int64)
+            np.cumsum(bad, out=n_bad[1:])
+            n_still = np.zeros(m + 1, np.int64)
+            np.cumsum(_IS_STILL[tr], out=n_still[1:])
+            if n_bad[-1]:
+                costs[idx[bad]] = _ILLEGAL
+            odd = None if not (n_bad[-1] or n_still[-1]) else (n_bad[runs], n_still[runs])
+            spec.append((key[runs], move[runs], odd, dec.count, dec.illegal, dec.still))
+        self._spec = spec
+        self._at = 0
+        self._last = self._fields()
+        return costs
+
+    def _prefix(self, runs: int) -> tuple[int, ...]:
+        """Both decoders' fields after the first ``runs`` speculated runs."""
+        out: list[int] = []
+        for state, move, odd, c0, i0, s0 in self._spec:
+            ill, still = i0, s0
+            if odd is not None:
+                ill, still = i0 + int(odd[0][runs]), s0 + int(odd[1][runs])
+            out += (int(state[runs]), wrap_i32(c0 + int(move[runs])), ill, still)
+        return tuple(out)
+
+    def advance(self, runs: int) -> None:
+        """Set both decoders to their state after the first ``runs`` speculated runs."""
+        for dec, (state, move, odd, c0, i0, s0) in zip(self.decoders, self._spec, strict=True):
+            dec.state = int(state[runs])
+            dec.count = wrap_i32(c0 + int(move[runs]))
+            if odd is not None:
+                dec.illegal = i0 + int(odd[0][runs])
+                dec.still = s0 + int(odd[1][runs])
+        self._at = runs
+        self._last = self._fields()
+
+    def intact(self, runs: int) -> bool:
+        """Whether the decoders are as after the first ``runs`` speculated runs."""
+        now = self._fields()
+        if runs == self._at:
+            return now == self._last
+        if now != self._prefix(runs):
+            return False
+        self._at = runs
+        self._last = now
+        return True
 
     def run_batch(
         self, irqs: NDArray[np.int64], idr: NDArray[np.int64], starts: NDArray[np.int64]

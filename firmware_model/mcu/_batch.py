@@ -1,41 +1,61 @@
-"""Batched fast path for EXTI edge interrupts: a window of edges per numpy pass.
+"""Batched fast path for EXTI edge interrupts: a whole window of edges in a few passes.
 
-When the CPU is asleep with nothing pending and the next events are EXTI edges, the edges up
-to the next other event are served in one pass instead of one event each. The pass computes
-the exact schedule the scalar kernel would produce:
+When every encoder edge is an interrupt, one kernel event per edge costs microseconds of
+Python. The fast path instead plans the buffered trigger edges once (a *plan*) and serves
+them busy period by busy period in bulk, with the exact schedule the scalar kernel would
+produce:
 
 - an edge whose handler (12-cycle entry, body, 10-cycle exit) ends before the next request
   is "solo": it starts at ``request + 12`` (vectorised);
 - the rare clusters of interacting edges (tail-chaining, pop preemption, lost edges) are
   replayed by a small loop with the kernel's rules for one priority level.
 
-Handler costs depend on what the handler reads, which depends on when it starts, so the pass
-guesses each cost (the last cost of that line), schedules, reads ``IDR`` at every start, runs
-the firmware's batch handler and checks that it returned the guessed costs; if not, it
-restores the firmware's state and iterates with the returned costs. Causality makes the
-fixed point unique: the cost of invocation ``k`` depends only on reads ``0..k``.
+**Contexts.** A busy period of the EXTI level is context-free, and served from the plan, when
+it begins with the CPU asleep (nothing takeable pending) or running the body of a handler of
+lower priority, and ends before anything else can happen: the next heap event, the end of the
+run and, inside a lower-priority body, that body's next checkpoint (a deferred write or its
+end, pushed back by the EXTI time spent before it). Cortex-M4 timing is the same in both
+cases (preemption entry 12, exit 10 back to the preempted body, pop preemption and
+tail-chains as from sleep); inside a body the preempted handler's progress is stretched by
+each period and the trace shows PREEMPT/RESUME instead of SLEEP. Edges that meet a lower
+handler's entry, exit or tail-chain, or a heap event that pends an interrupt, are left to the
+scalar kernel. Heap events between the periods (a DMA flag, an idle-line check that finds
+the line busy) are run in place when they pend nothing, so they do not end the pass.
 
-Preconditions (else the scalar kernel runs): every edge of the window is on a dedicated EXTI
-vector (lines 0..4) whose handler has a batch form, all these vectors are enabled and share
-one priority and one batch object, and no mask (PRIMASK/BASEPRI) stops them. The batch form
-must be equivalent to calling the scalar handler once per invocation, where the scalar
-handler clears its line's ``EXTI_PR`` bit when it starts, reads only ``GPIO IDR`` and its own
-state, and has no other side effect (:class:`ExtiBatchHandler`).
+**Costs.** Handler costs depend on what the handler reads, which depends on when it starts,
+so the plan guesses each cost (each line's last cost), reads ``IDR`` at every planned start,
+and checks the costs the firmware's batch form returns; on a mismatch it re-plans with the
+returned costs (causality makes this converge to the unique schedule) or serves the
+consistent prefix. A batch object with the prefix extension (:class:`ExtiBatchPrefix`) is
+evaluated once per plan and advanced to each pass's end just before any other handler (or
+deferred write) runs; a plain :class:`ExtiBatchHandler` runs once per pass.
+
+Preconditions (else the scalar kernel runs): every edge served is on a dedicated EXTI vector
+(lines 0..4) whose handler has a batch form, all these vectors are enabled and share one
+priority and one batch object, no mask (PRIMASK/BASEPRI) stops them, no EXTI pending bit is
+set, and the running handler (if any) has a lower priority. The batch form must be
+equivalent to calling the scalar handler once per invocation, where the scalar handler clears
+its line's ``EXTI_PR`` bit when it starts, reads only ``GPIO IDR`` and its own state, and has
+no other side effect (:class:`ExtiBatchHandler`).
 """
 
 from __future__ import annotations
 
+import heapq
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from firmware_model.mcu._core import (
+    BODY,
     ENTRY_CYCLES,
     EXIT_CYCLES,
+    IDLE,
     NEVER,
     TAIL_CHAIN_CYCLES,
     Core,
+    _Frame,
 )
 from firmware_model.mcu._errors import HandlerError
 from firmware_model.mcu._trace import TraceKind
@@ -43,15 +63,22 @@ from firmware_model.mcu._trace import TraceKind
 if TYPE_CHECKING:
     from firmware_model.mcu._gpio import Exti, Gpio
 
+I64 = NDArray[np.int64]
+
 _SOLO = ENTRY_CYCLES + EXIT_CYCLES
+_PEND = int(TraceKind.PEND)
+_LOST = int(TraceKind.LOST)
+_START = int(TraceKind.START)
+_END = int(TraceKind.END)
+_PREEMPT = int(TraceKind.PREEMPT)
+_RESUME = int(TraceKind.RESUME)
+_SLEEP = int(TraceKind.SLEEP)
 
 
 class ExtiBatchHandler(Protocol):
     """The vectorised form of one or more EXTI handlers (see the module docstring)."""
 
-    def run_batch(
-        self, irqs: NDArray[np.int64], idr: NDArray[np.int64], starts: NDArray[np.int64]
-    ) -> NDArray[np.int64]:
+    def run_batch(self, irqs: I64, idr: I64, starts: I64) -> I64:
         """Apply the handler invocations in order and return each one's cycle cost.
 
         Args:
@@ -70,36 +97,61 @@ class ExtiBatchHandler(Protocol):
         ...
 
 
+class ExtiBatchPrefix(ExtiBatchHandler, Protocol):
+    """Optional extension: evaluate a whole plan once, then apply it prefix by prefix.
+
+    The fast path uses it when the batch object has these three methods.
+    """
+
+    def speculate(self, irqs: I64, idr: I64, starts: I64) -> I64:
+        """Evaluate the invocations in order from the current state *without* applying them;
+        keep what :meth:`advance` needs and return each one's cost."""
+        ...
+
+    def advance(self, runs: int) -> None:
+        """Set the state to the one after the first ``runs`` invocations of the last
+        :meth:`speculate` (``runs`` never decreases between two speculations)."""
+        ...
+
+    def intact(self, runs: int) -> bool:
+        """Whether the state is the one after the first ``runs`` invocations of the last
+        :meth:`speculate` (nothing else changed it, or only as those runs would have)."""
+        ...
+
+
 class ExtiBatchPath:
     """The fast path bound to one MCU's core, EXTI and GPIO."""
 
-    #: Fewest edges worth a numpy pass (fewer go through the scalar kernel).
+    #: Fewest edges worth a pass (fewer go through the scalar kernel).
     min_edges = 8
-    #: Speculation rounds before giving the window to the scalar kernel.
+    #: Speculation rounds before serving only the consistent prefix of a plan.
     max_rounds = 4
 
     def __init__(self, core: Core, exti: Exti, gpio: Gpio) -> None:
         self._core = core
         self._exti = exti
         self._gpio = gpio
-        self._guess = np.ones(16, np.int64)
-        self._skip_until = -1
+        self._guess = np.ones(16, np.int64)  # each line's last cost
         self._line_exc = np.asarray(exti._line_exc, np.int64)
         self._table_version = -1
         self._table: tuple[NDArray[np.bool_], Any, int] = (np.zeros(16, bool), None, -1)
-        self._pending: list[tuple[Any, ...]] = []
-        self._pending_n = 0
         self._plan: _Plan | None = None
-        self._guess_version = 0
-        self._last_costs = self._guess
-        #: Edges served by the fast path, and windows it served.
+        # Corrected cost guesses for trigger edges from an absolute index on (a failed check).
+        self._carry: tuple[int, I64] | None = None
+        self._fails = 0
+        self._verify = False  # handler code ran since the batch object was last advanced
+        self._prefix_type: type | None = None
+        self._prefix = False
+        core.add_lazy(self._sync)
+        core.halt_hooks.append(self._apply)
+        #: Edges served by the fast path, passes that served them, plans given up.
         self.edges = 0
         self.windows = 0
         self.fallbacks = 0
 
+    # ------------------------------------------------------------- configuration
     def _line_table(self) -> tuple[NDArray[np.bool_], Any, int]:
-        """Which lines can be batched now, their common batch object and priority (the caller
-        checks that no EXTI pending bit is set)."""
+        """Which lines can be batched now, their common batch object and priority."""
         core = self._core
         if core.version != self._table_version:
             self._table = self._build_table()
@@ -121,53 +173,211 @@ class ExtiBatchPath:
             if batch is not obj or core._prio[exc] != prio or prio >= core._mask:
                 continue
             ok[line] = True
+        if obj is not None and type(obj) is not self._prefix_type:
+            self._prefix_type = type(obj)
+            self._prefix = all(
+                callable(getattr(obj, name, None)) for name in ("speculate", "advance", "intact")
+            )
         return ok, obj, prio
 
-    def run(self, limit: int) -> bool:
-        """Serve the trigger edges before ``limit``; False if the scalar kernel must."""
+    # ---------------------------------------------------------------------- pass
+    def run(self, heap_next: int, until: int) -> bool:
+        """Serve trigger edges from the next one on; False if the scalar kernel must.
+
+        Called by the run loop when the next event is a trigger edge and the NVIC decision is
+        made (nothing takeable is pending), with the CPU asleep or in a handler's body.
+        """
         exti = self._exti
-        ptr = exti._tptr
-        if exti._tcyc_l[ptr] < self._skip_until:
+        if exti._pr:
             return False
-        tcyc = exti._tcyc
-        i1 = int(tcyc.searchsorted(limit))
-        if i1 - ptr < self.min_edges or exti._pr:
-            return False
-        ok, obj, _prio = self._line_table()
+        ok, obj, prio = self._line_table()
         if obj is None:
             return False
-        plan = self._plan_for(ptr, ok)
-        if plan is None:
+        core = self._core
+        frame: _Frame | None = None
+        if core._phase == BODY:
+            frame = core._stack[-1]
+            if frame.prio <= prio:
+                return False
+            phase = BODY
+        elif core._phase == IDLE:
+            phase = IDLE
+        else:
             return False
-        a = ptr - plan.base
-        b = int(plan.sched.period_end.searchsorted(min(limit, plan.cap)))
-        if b - a < self.min_edges:
-            self._skip_until = limit
-            return False
-        win = plan.sched.window(a, b)
-        r, lines, exc = plan.r[a:b], plan.lines[a:b], plan.exc[a:b]
-        if self._serve(win, r, lines, exc, plan.guess[a:b], obj, ptr, 0):
-            return True
-        # A guessed cost was wrong: the plan is stale. Iterate on every edge before the limit
-        # (with other costs a busy period may reach edges past this window).
-        self._plan = None
-        limit = min(limit, plan.cap)
-        j = a + int(plan.r[a:].searchsorted(limit))
-        return self._iterate(ptr, plan.r[a:j], plan.lines[a:j], plan.exc[a:j], limit, obj)
+        heap = core._heap
+        version = core.version
+        rebuilds = exti.rebuilds
+        th = heap_next
+        progress = False
+        while True:
+            plan = self._plan_for(exti._tptr, ok, obj)
+            if plan is None:
+                return progress
+            k = exti._tptr - plan.base
+            p = int(plan.ps.searchsorted(k))
+            limit = min(th, until, plan.cap)
+            pb = int(plan.pe.searchsorted(limit))  # periods that end before the limit
+            if frame is not None:
+                # ... and start before the body's checkpoint, pushed back by the periods.
+                stop = core._cpu_next - int(plan.cumdur[p])
+                pb = min(pb, int(plan.f.searchsorted(stop)))
+            pb = min(pb, plan.limit_p)
+            if pb > p and int(plan.ps[pb]) - k >= self.min_edges:
+                if not self._serve(plan, p, pb, obj, frame):
+                    if self._fails > self.max_rounds:
+                        self.fallbacks += 1
+                        self._fails = 0
+                        return progress
+                    continue  # re-planned with the costs the batch form returned
+                progress = True
+            # Run the next heap event in place if it comes before the next edge.
+            if th >= until:
+                return progress
+            nxt = exti.next_cycle
+            if nxt <= th or nxt >= until:
+                return progress
+            if frame is not None and core._cpu_next <= th:
+                return progress
+            core.now = th
+            while heap and heap[0][0] == th:
+                core.events += 1
+                heapq.heappop(heap)[2](th)
+                if core.halted is not None:
+                    return True
+            progress = True
+            if core._dirty:
+                core._evaluate(th)
+                if core._phase != phase:
+                    return True
+            if core.version != version or exti.rebuilds != rebuilds or exti._pr:
+                return True
+            th = heap[0][0] if heap else NEVER
 
-    def _plan_for(self, ptr: int, ok: NDArray[np.bool_]) -> _Plan | None:
-        """The schedule of every buffered edge from ``ptr`` on, computed once and reused by
-        the following windows while it stays valid (same edges, configuration, guesses, and a
-        busy period starting at ``ptr``)."""
+    def _serve(self, plan: _Plan, p: int, pb: int, obj: Any, frame: _Frame | None) -> bool:
+        """Serve periods ``p .. pb-1`` of ``plan``; False if the batch form disagreed."""
+        a = int(plan.ps[p])
+        b = int(plan.ps[pb])
+        ia = int(plan.inv_before[p])
+        ib = int(plan.inv_before[pb])
+        if plan.prefix:
+            plan.served = ib  # applied to the batch object before other code runs (_sync)
+        elif ib > ia:
+            snapshot = obj.save()
+            costs = np.asarray(
+                obj.run_batch(plan.inv_irq[ia:ib], plan.inv_idr[ia:ib], plan.inv_start[ia:ib]),
+                dtype=np.int64,
+            )
+            expect = plan.inv_cost[ia:ib]
+            if costs.shape != expect.shape:
+                raise HandlerError("batch handler returned bad costs: expected one per run")
+            if not np.array_equal(costs, expect):
+                obj.restore(snapshot)
+                if costs.min() < 1:
+                    raise HandlerError("batch handler returned a cost below 1 cycle")
+                guess = plan.guess[a:].copy()
+                guess[plan.inv_edge[ia:ib] - a] = costs
+                self._carry = (plan.base + a, guess)
+                self._remember(plan.lines[plan.inv_edge[ia:ib]], costs)
+                self._drop_plan()
+                self._fails += 1
+                return False
+        self._fails = 0
+        self._commit(plan, p, pb, a, b, ia, ib, frame)
+        return True
+
+    def _commit(
+        self,
+        plan: _Plan,
+        p: int,
+        pb: int,
+        a: int,
+        b: int,
+        ia: int,
+        ib: int,
+        frame: _Frame | None,
+    ) -> None:
+        """Account for periods ``p .. pb-1`` (edges ``a .. b-1``, runs ``ia .. ib-1``)."""
+        core = self._core
         exti = self._exti
-        key = (self._core.version, exti.rebuilds, self._guess_version)
+        plan.ranges.append((p, pb))
+        n = b - a
+        core.events += n
+        self.edges += n
+        self.windows += 1
+        dur = int(plan.cumdur[pb]) - int(plan.cumdur[p])
+        if core.trace is not None:
+            self._trace(plan, p, pb, a, b, ia, ib, frame)
+        if frame is None:
+            core._busy_total += dur
+        else:
+            end = int(plan.pe[pb - 1])
+            frame.progress += end - frame.resumed_at - dur
+            frame.resumed_at = end
+            core._cpu_next += dur
+        ptr = plan.base + b
+        exti._tptr = ptr
+        tl = exti._tcyc_l
+        exti.next_cycle = tl[ptr] if ptr < len(tl) else NEVER
+
+    def _sync(self, _t: int) -> None:
+        """Lazy hook (before every handler start and deferred write, after every run):
+        bring the batch object up to the served edges; it may change before the next pass."""
+        self._apply()
+        self._verify = True
+
+    def _apply(self) -> None:
+        """Apply the served runs not yet applied to the batch object (also at a halt)."""
         plan = self._plan
-        if plan is not None and plan.key == key and plan.base <= ptr < plan.base + plan.r.size:
+        if plan is not None and plan.applied < plan.served:
+            plan.obj.advance(plan.served - plan.spec_base)
+            plan.applied = plan.served
+
+    # ---------------------------------------------------------------------- plans
+    def _plan_for(self, ptr: int, ok: NDArray[np.bool_], obj: Any) -> _Plan | None:
+        """The plan whose busy period starts at trigger edge ``ptr``: the current one while it
+        stays valid (same edges, configuration, a period boundary at ``ptr``), else a new one
+        for every buffered edge from ``ptr`` on."""
+        core = self._core
+        exti = self._exti
+        key = (core.version, exti.rebuilds)
+        plan = self._plan
+        if plan is not None and plan.key == key and plan.obj is obj:
             k = ptr - plan.base
-            if k == 0 or plan.sched.period_end[k - 1] <= plan.r[k]:
-                return plan
+            if 0 <= k < plan.r.size:
+                p = int(plan.ps.searchsorted(k))
+                if int(plan.ps[p]) == k and p < plan.limit_p:
+                    if not plan.prefix:
+                        return plan
+                    ia = int(plan.inv_before[p])
+                    if self._verify and plan.spec_ok:
+                        # Handler code ran since the batch object was last advanced: it may
+                        # have changed it, or served edges the scalar way.
+                        self._verify = False
+                        if obj.intact(ia - plan.spec_base):
+                            plan.served = plan.applied = ia
+                        else:
+                            plan.spec_ok = False
+                    if plan.spec_ok and ia == plan.served:
+                        return plan
+                    if self._respeculate(plan, p, obj):
+                        return plan
+        self._drop_plan()
+        return self._new_plan(ptr, ok, obj)
+
+    def _drop_plan(self) -> None:
+        plan = self._plan
+        if plan is not None:
+            if plan.applied < plan.served:
+                self._sync(0)
+            self._retire(plan)
+        self._plan = None
+
+    def _new_plan(self, ptr: int, ok: NDArray[np.bool_], obj: Any) -> _Plan | None:
+        exti = self._exti
         r = exti._tcyc[ptr:]
         lines = exti._tline[ptr:]
+        if r.size < self.min_edges:
+            return None
         cap = NEVER
         good = ok[lines]
         if not good.all():
@@ -177,302 +387,401 @@ class ExtiBatchPath:
             cap = int(r[bad])
             r, lines = r[:bad], lines[:bad]
         exc = self._line_exc[lines]
-        guess = self._guess[lines]
-        plan = _Plan(key, ptr, cap, r, lines, exc, guess, _schedule(r, exc, guess, NEVER))
+        carry = self._carry
+        self._carry = None
+        if carry is not None and carry[0] == ptr and carry[1].size >= r.size:
+            guess = carry[1][: r.size]
+        else:
+            guess = self._guess[lines]
+        key = (self._core.version, exti.rebuilds)
+        prefix = self._prefix
+        for rnd in range(self.max_rounds):
+            plan = _Plan(key, ptr, cap, r, lines, exc, guess, obj, prefix)
+            plan.inv_idr = self._idr_at(plan.inv_start)
+            if not prefix:
+                break
+            costs = self._speculate(plan, 0, obj)
+            expect = plan.inv_cost
+            if np.array_equal(costs, expect):
+                plan.spec_ok = True
+                if rnd:
+                    self._remember(lines[plan.inv_edge], costs)
+                break
+            wrong = int(np.argmax(costs != expect))
+            if rnd == self.max_rounds - 1:
+                # Serve the consistent prefix: every period before the first wrong guess.
+                plan.spec_ok = True
+                edge = int(plan.inv_edge[wrong])
+                plan.limit_p = int(plan.ps.searchsorted(edge, "right")) - 1
+                fixed = guess.copy()
+                fixed[plan.inv_edge] = costs
+                self._carry = (ptr + int(plan.ps[plan.limit_p]), fixed[plan.ps[plan.limit_p] :])
+                self._remember(lines[plan.inv_edge], costs)
+                if plan.limit_p == 0:
+                    self.fallbacks += 1
+                    self._plan = plan
+                    return None
+                break
+            guess = guess.copy()
+            guess[plan.inv_edge] = costs
         self._plan = plan
         return plan
 
-    def _iterate(
-        self,
-        ptr: int,
-        r: NDArray[np.int64],
-        lines: NDArray[np.int64],
-        exc: NDArray[np.int64],
-        limit: int,
-        obj: Any,
-    ) -> bool:
-        """Speculate on one window until the guessed costs are the returned ones."""
-        guess = self._guess[lines]
-        for rnd in range(self.max_rounds):
-            sched = _schedule(r, exc, guess, limit)
-            if sched.accepted < self.min_edges:
-                self._skip_until = limit
-                return False
-            if self._serve(sched, r, lines, exc, guess, obj, ptr, rnd):
-                return True
-            guess = self._last_costs
-        self.fallbacks += 1
-        self._skip_until = int(r[-1]) + 1
-        return False
-
-    def _serve(
-        self,
-        sched: _Schedule,
-        r: NDArray[np.int64],
-        lines: NDArray[np.int64],
-        exc: NDArray[np.int64],
-        guess: NDArray[np.int64],
-        obj: Any,
-        ptr: int,
-        rnd: int,
-    ) -> bool:
-        """Run the firmware's batch form on the accepted edges; commit if costs match."""
-        m = sched.accepted
-        if sched.lost is None:
-            order = None
-            starts = sched.start[:m]
-            irqs = exc[:m] - 16
-            expect = guess[:m]
-        else:
-            handled = np.flatnonzero(~sched.lost[:m])
-            order = handled[np.argsort(sched.start[handled], kind="stable")]
-            starts = sched.start[order]
-            irqs = exc[order] - 16
-            expect = guess[order]
-        # Every start follows its own edge, so each read has an edge before it.
-        g = self._gpio
-        idr = g._idr[g._cyc.searchsorted(starts) - 1]
-        snapshot = obj.save()
-        costs = np.asarray(obj.run_batch(irqs, idr, starts), dtype=np.int64)
-        if costs.shape != starts.shape:
+    def _speculate(self, plan: _Plan, ia: int, obj: Any) -> I64:
+        costs = np.asarray(
+            obj.speculate(plan.inv_irq[ia:], plan.inv_idr[ia:], plan.inv_start[ia:]),
+            dtype=np.int64,
+        )
+        if costs.shape != plan.inv_start[ia:].shape:
             raise HandlerError("batch handler returned bad costs: expected one per run")
-        if np.array_equal(costs, expect):
-            if rnd:
-                self._remember(lines, order, costs, m)
-            self._commit(sched, r, lines, exc, order, starts, costs, m)
-            exti = self._exti
-            exti._tptr = ptr + m
-            n = len(exti._tcyc_l)
-            exti.next_cycle = exti._tcyc_l[ptr + m] if ptr + m < n else NEVER
-            return True
-        obj.restore(snapshot)
-        if costs.min() < 1:
+        if costs.size and costs.min() < 1:
             raise HandlerError("batch handler returned a cost below 1 cycle")
-        nxt = guess.copy()
-        if order is None:
-            nxt[:m] = costs
-        else:
-            nxt[order] = costs
-        self._last_costs = nxt
+        self._verify = False
+        plan.spec_base = plan.served = plan.applied = ia
+        return costs
+
+    def _respeculate(self, plan: _Plan, p: int, obj: Any) -> bool:
+        """Evaluate the rest of ``plan`` from the batch object's state as it is now (other
+        code changed it); False if the costs no longer fit the plan's schedule."""
+        ia = int(plan.inv_before[p])
+        costs = self._speculate(plan, ia, obj)
+        expect = plan.inv_cost[ia:]
+        if np.array_equal(costs, expect):
+            plan.spec_ok = True
+            return True
+        plan.spec_ok = False
+        a = int(plan.ps[p])
+        guess = plan.guess[a:].copy()
+        guess[plan.inv_edge[ia:] - a] = costs
+        self._carry = (plan.base + a, guess)
         return False
 
-    def _remember(
-        self,
-        lines: NDArray[np.int64],
-        order: NDArray[np.int64] | None,
-        costs: NDArray[np.int64],
-        m: int,
-    ) -> None:
+    def _idr_at(self, starts: I64) -> I64:
+        """IDR read at each start (every start follows its own edge in the buffer)."""
+        g = self._gpio
+        return g._idr[g._cyc.searchsorted(starts) - 1]
+
+    def _remember(self, lines: I64, costs: I64) -> None:
         """Each line's last cost becomes its next guess."""
-        seq = lines[:m] if order is None else lines[order]
-        rev = seq[::-1]
+        if not lines.size:
+            return
+        rev = lines[::-1]
         uniq, first = np.unique(rev, return_index=True)
         self._guess[uniq] = costs[::-1][first]
-        self._guess_version += 1
 
-    def _commit(
-        self,
-        sched: _Schedule,
-        r: NDArray[np.int64],
-        lines: NDArray[np.int64],
-        exc: NDArray[np.int64],
-        order: NDArray[np.int64] | None,
-        starts: NDArray[np.int64],
-        costs: NDArray[np.int64],
-        m: int,
-    ) -> None:
-        """Account for the window; per-interrupt sums are folded in later by :meth:`flush`."""
-        core = self._core
-        if order is None:
-            ex_inv = exc[:m]
-            lat = None
-            ovh = None
-            line_req = lines[:m]
-            line_lost = None
+    # ----------------------------------------------------------------- statistics
+    def _retire(self, plan: _Plan) -> None:
+        """Fold the statistics of the served part of ``plan`` into the MCU's counters."""
+        if not plan.ranges:
+            return
+        rng = plan.ranges
+        plan.ranges = []
+        ps, ib = plan.ps, plan.inv_before
+        if len(rng) == 1:
+            p, pb = rng[0]
+            e_sel: Any = slice(int(ps[p]), int(ps[pb]))
+            i_sel: Any = slice(int(ib[p]), int(ib[pb]))
         else:
-            lost = sched.lost
-            assert lost is not None
-            ex_inv = exc[order]
-            lat = starts - r[order]
-            ovh = sched.ovh_in[order] + sched.ovh_out[order]
-            line_req = lines[order]
-            line_lost = lines[:m][lost[:m]]
-        self._pending.append((ex_inv, lat, costs, ovh, line_req, line_lost))
-        self._pending_n += m
-        core.events += m
-        self.edges += m
-        self.windows += 1
-        if self._pending_n > 1 << 18:
-            self.flush()
-        if core.trace is not None:
-            self._trace(sched, r, lines, exc, order, costs, m)
+            arr = np.asarray(rng, np.int64)
+            e_sel = _mask(ps[arr[:, 0]], ps[arr[:, 1]], plan.r.size)
+            i_sel = _mask(ib[arr[:, 0]], ib[arr[:, 1]], plan.inv_edge.size)
+        inv_edge = plan.inv_edge[i_sel]
+        li = plan.lines[inv_edge]  # lines 0..4: one exception each
+        count = np.bincount(li, minlength=5)
+        body = np.bincount(li, weights=plan.inv_cost[i_sel], minlength=5)
+        sched = plan.sched
+        lines = plan.lines[e_sel]
+        if sched.lost is None:
+            lat_sum = count * ENTRY_CYCLES
+            ovh_sum = count * _SOLO
+            lat_min = [ENTRY_CYCLES] * 5
+            lat_max = [ENTRY_CYCLES] * 5
+            req = np.bincount(lines, minlength=16)
+            lost_n = None
+        else:
+            lat = plan.inv_start[i_sel] - plan.r[inv_edge]
+            ovh = sched.ovh_in[inv_edge] + sched.ovh_out[inv_edge]
+            lat_sum = np.bincount(li, weights=lat, minlength=5)
+            ovh_sum = np.bincount(li, weights=ovh, minlength=5)
+            odd = np.flatnonzero(lat != ENTRY_CYCLES)
+            lo = np.full(5, ENTRY_CYCLES, np.int64)
+            hi = np.full(5, ENTRY_CYCLES, np.int64)
+            if odd.size:
+                solo = count - np.bincount(li[odd], minlength=5)
+                lo[solo == 0] = NEVER
+                hi[solo == 0] = -1
+                np.minimum.at(lo, li[odd], lat[odd])
+                np.maximum.at(hi, li[odd], lat[odd])
+            lat_min = lo.tolist()
+            lat_max = hi.tolist()
+            lost = sched.lost[e_sel]
+            req = np.bincount(lines[~lost], minlength=16)
+            lost_n = np.bincount(lines[lost], minlength=16) if lost.any() else None
+        core = self._core
+        line_exc = self._exti._line_exc
+        for line in np.flatnonzero(count).tolist():
+            core.add_batch_stats(
+                line_exc[line],
+                int(count[line]),
+                int(lat_sum[line]),
+                int(lat_min[line]),
+                int(lat_max[line]),
+                int(body[line]),
+                int(ovh_sum[line]),
+            )
+        exti = self._exti
+        for line in np.flatnonzero(req).tolist():
+            exti._requests[line] += int(req[line])
+        if lost_n is not None:
+            for line in np.flatnonzero(lost_n).tolist():
+                exti._lost_edges[line] += int(lost_n[line])
 
     def flush(self) -> None:
-        """Fold the deferred statistics of served windows into the MCU's counters."""
-        if not self._pending:
-            return
-        core = self._core
-        exti = self._exti
-        pend = self._pending
-        self._pending = []
-        self._pending_n = 0
-        ex = np.concatenate([p[0] for p in pend])
-        costs = np.concatenate([p[2] for p in pend])
-        lat = np.concatenate(
-            [p[1] if p[1] is not None else np.full(p[0].size, ENTRY_CYCLES, np.int64) for p in pend]
-        )
-        ovh = np.concatenate(
-            [p[3] if p[3] is not None else np.full(p[0].size, _SOLO, np.int64) for p in pend]
-        )
-        for e in np.unique(ex).tolist():
-            sel = ex == e
-            ls = lat[sel]
-            core.add_batch_stats(
-                e,
-                int(ls.size),
-                int(ls.sum()),
-                int(ls.min()),
-                int(ls.max()),
-                int(costs[sel].sum()),
-                int(ovh[sel].sum()),
-            )
-        core._busy_total += int(ovh.sum()) + int(costs.sum())
-        req = np.bincount(np.concatenate([p[4] for p in pend]), minlength=16)
-        lost_parts = [p[5] for p in pend if p[5] is not None and p[5].size]
-        lst = np.bincount(np.concatenate(lost_parts), minlength=16) if lost_parts else None
-        for line in range(16):
-            exti._requests[line] += int(req[line])
-            if lst is not None:
-                exti._lost_edges[line] += int(lst[line])
+        """Fold the deferred statistics of served edges into the MCU's counters."""
+        plan = self._plan
+        if plan is not None:
+            self._retire(plan)
 
     def _trace(
         self,
-        sched: _Schedule,
-        r: NDArray[np.int64],
-        lines: NDArray[np.int64],
-        exc: NDArray[np.int64],
-        order: NDArray[np.int64] | None,
-        costs: NDArray[np.int64],
-        m: int,
+        plan: _Plan,
+        p: int,
+        pb: int,
+        a: int,
+        b: int,
+        ia: int,
+        ib: int,
+        frame: _Frame | None,
     ) -> None:
-        """Trace records in the kernel's order: CPU transition first, then inputs."""
-        if order is None:
-            order = np.arange(m)
-        lost = sched.lost if sched.lost is not None else np.zeros(m, bool)
+        """Trace records in the kernel's order: CPU transition, inputs, NVIC decision."""
+        lost = plan.sched.lost
+        r = plan.r
         recs: list[tuple[int, int, int, tuple[int, int, int]]] = []
-        pend, lost_k = int(TraceKind.PEND), int(TraceKind.LOST)
-        start_k, end_k, sleep_k = int(TraceKind.START), int(TraceKind.END), int(TraceKind.SLEEP)
-        for i in range(m):
+        for i in range(a, b):
             c = int(r[i])
-            if lost[i]:
-                recs.append((c, 1, i, (c, lost_k, int(lines[i]))))
+            if lost is not None and lost[i]:
+                recs.append((c, 1, i, (c, _LOST, int(plan.lines[i]))))
             else:
-                recs.append((c, 1, i, (c, pend, int(exc[i]) - 16)))
-        for j, i in enumerate(order.tolist()):
-            s = int(sched.start[i])
-            irq = int(exc[i]) - 16
-            recs.append((s, 0, 0, (s, start_k, irq)))
-            recs.append((s + int(costs[j]), 0, 0, (s + int(costs[j]), end_k, irq)))
-        # One sleep per busy period; distinct busy periods end at distinct cycles.
-        for f in np.unique(sched.period_end[:m]).tolist():
-            recs.append((f, 0, 0, (f, sleep_k, 0)))
+                recs.append((c, 1, i, (c, _PEND, int(plan.exc[i]) - 16)))
+        for j in range(ia, ib):
+            s = int(plan.inv_start[j])
+            irq = int(plan.inv_irq[j])
+            e = s + int(plan.inv_cost[j])
+            recs.append((s, 0, 0, (s, _START, irq)))
+            recs.append((e, 0, 0, (e, _END, irq)))
+        for q in range(p, pb):
+            f = int(plan.pe[q])
+            if frame is None:
+                recs.append((f, 0, 0, (f, _SLEEP, 0)))
+            else:
+                c = int(r[plan.ps[q]])
+                recs.append((c, 2, 0, (c, _PREEMPT, frame.exc - 16)))
+                recs.append((f, 0, 0, (f, _RESUME, frame.exc - 16)))
         recs.sort(key=lambda x: (x[0], x[1], x[2]))
         assert self._core.trace is not None
         self._core.trace.extend(rec for *_k, rec in recs)
 
 
-class _Plan:
-    """A schedule of the buffered edges from ``base`` on, with its inputs."""
+def _mask(starts: I64, stops: I64, n: int) -> NDArray[np.bool_]:
+    """Boolean mask of the union of the disjoint, sorted ranges ``starts[i] .. stops[i]-1``."""
+    d = np.bincount(starts, minlength=n + 1) - np.bincount(stops, minlength=n + 1)
+    return np.cumsum(d[:n]) > 0
 
-    __slots__ = ("base", "cap", "exc", "guess", "key", "lines", "r", "sched")
+
+class _Plan:
+    """The schedule of the buffered trigger edges from ``base`` on, period by period.
+
+    Per edge (relative index): request ``r``, line, exception, cost guess, schedule. Per busy
+    period: first edge ``ps`` (plus a sentinel), end ``pe``, durations summed before it
+    ``cumdur``, and ``f = r[ps] - cumdur``: the period's start in the time of a preempted
+    body (non-decreasing, for finding where a stretched checkpoint falls). Per invocation (in
+    start order): edge, start, IRQ, IDR read, cost; ``inv_before[p]``: invocations before
+    period ``p``.
+    """
+
+    __slots__ = (
+        "applied",
+        "base",
+        "cap",
+        "cumdur",
+        "exc",
+        "f",
+        "guess",
+        "inv_before",
+        "inv_cost",
+        "inv_edge",
+        "inv_idr",
+        "inv_irq",
+        "inv_start",
+        "key",
+        "limit_p",
+        "lines",
+        "obj",
+        "pe",
+        "prefix",
+        "ps",
+        "r",
+        "ranges",
+        "sched",
+        "served",
+        "spec_base",
+        "spec_ok",
+    )
 
     def __init__(
         self,
-        key: tuple[int, int, int],
+        key: tuple[int, int],
         base: int,
         cap: int,
-        r: NDArray[np.int64],
-        lines: NDArray[np.int64],
-        exc: NDArray[np.int64],
-        guess: NDArray[np.int64],
-        sched: _Schedule,
+        r: I64,
+        lines: I64,
+        exc: I64,
+        guess: I64,
+        obj: Any,
+        prefix: bool,
     ) -> None:
         self.key = key
         self.base = base
-        self.cap = cap  # the first edge the fast path cannot serve (a limit for windows)
+        self.cap = cap  # the first edge the fast path cannot serve (a limit for periods)
         self.r = r
         self.lines = lines
         self.exc = exc
         self.guess = guess
+        self.obj = obj
+        self.prefix = prefix
+        sched = _schedule(r, exc, guess)
         self.sched = sched
+        n = r.size
+        pend = sched.period_end
+        if sched.lost is None and not sched.clustered:
+            ps = np.arange(n, dtype=np.int64)
+        else:
+            is_start = np.empty(n, bool)
+            is_start[0] = True
+            np.greater_equal(r[1:], pend[:-1], out=is_start[1:])
+            ps = np.flatnonzero(is_start)
+        pr = r[ps]
+        pe = pend[ps]
+        cumdur = np.zeros(ps.size + 1, np.int64)
+        np.cumsum(pe - pr, out=cumdur[1:])
+        self.ps = np.append(ps, n)
+        self.pe = pe
+        self.cumdur = cumdur
+        self.f = pr - cumdur[:-1]
+        lost = sched.lost
+        if lost is None:
+            self.inv_edge = np.arange(n, dtype=np.int64)
+            self.inv_before = self.ps
+            self.inv_start = sched.start
+            self.inv_irq = exc - 16
+            self.inv_cost = guess
+        else:
+            handled = np.flatnonzero(~lost)
+            inv_edge = handled[np.argsort(sched.start[handled], kind="stable")]
+            cum = np.zeros(n + 1, np.int64)
+            np.cumsum(~lost, out=cum[1:])
+            self.inv_edge = inv_edge
+            self.inv_before = cum[self.ps]
+            self.inv_start = sched.start[inv_edge]
+            self.inv_irq = exc[inv_edge] - 16
+            self.inv_cost = guess[inv_edge]
+        self.inv_idr: I64 = self.inv_start
+        self.limit_p = pe.size  # periods from this index on are not served
+        self.ranges: list[tuple[int, int]] = []
+        self.spec_ok = False
+        self.spec_base = 0  # invocation index the speculation started at
+        self.served = 0  # invocations served (absolute index)
+        self.applied = 0  # invocations applied to the batch object
 
 
 class _Schedule:
-    """The exact schedule of a window of EXTI requests at one priority level.
+    """The exact schedule of EXTI requests at one priority level, the CPU idle before the
+    first. ``lost``, ``ovh_in`` and ``ovh_out`` are None when every request was solo (latency
+    12, overhead 12 + 10, no edge lost)."""
 
-    ``lost``, ``ovh_in`` and ``ovh_out`` are None when every request was solo (latency 12,
-    overhead 12 + 10, no edge lost).
-    """
+    __slots__ = ("clustered", "lost", "ovh_in", "ovh_out", "period_end", "start")
 
-    __slots__ = ("accepted", "clustered", "lost", "ovh_in", "ovh_out", "period_end", "start")
-
-    def __init__(self, start: NDArray[np.int64]) -> None:
+    def __init__(self, start: I64) -> None:
         self.start = start
         self.lost: NDArray[np.bool_] | None = None
-        self.ovh_in: NDArray[np.int64] = start
-        self.ovh_out: NDArray[np.int64] = start
+        self.ovh_in: I64 = start
+        self.ovh_out: I64 = start
         self.period_end = start  # cycle each request's busy period ends (CPU asleep again)
-        self.clustered: NDArray[np.int64] | None = None  # prefix count of clustered edges
-        self.accepted = 0
-
-    def window(self, a: int, b: int) -> _Schedule:
-        """The requests ``a .. b-1`` (whole busy periods) as a schedule of their own."""
-        w = _Schedule(self.start[a:b])
-        w.period_end = self.period_end[a:b]
-        w.accepted = b - a
-        cl = self.clustered
-        if self.lost is not None and cl is not None and cl[b] != cl[a]:
-            w.lost = self.lost[a:b]
-            w.ovh_in = self.ovh_in[a:b]
-            w.ovh_out = self.ovh_out[a:b]
-        return w
+        self.clustered = False
 
 
-def _schedule(
-    r: NDArray[np.int64], exc: NDArray[np.int64], cost: NDArray[np.int64], limit: int
-) -> _Schedule:
-    """Schedule requests ``r`` (non-decreasing) of exceptions ``exc`` with body ``cost``.
-
-    Only busy periods that end (CPU back to sleep) before ``limit`` are accepted.
-    """
+def _schedule(r: I64, exc: I64, cost: I64) -> _Schedule:
+    """Schedule requests ``r`` (non-decreasing) of exceptions ``exc`` with body ``cost``."""
     s = _Schedule(r + ENTRY_CYCLES)
     busy_end = s.start + cost
     busy_end += EXIT_CYCLES
     inter = np.flatnonzero(r[1:] < busy_end[:-1])
     s.period_end = busy_end
     if inter.size == 0:
-        s.accepted = int(busy_end.searchsorted(limit))
         return s
-    # Clusters: replay with the kernel's rules; edges outside clusters stay solo.
     n = r.size
+    s.clustered = True
     s.lost = np.zeros(n, bool)
     s.ovh_in = np.full(n, ENTRY_CYCLES, np.int64)
     s.ovh_out = np.full(n, EXIT_CYCLES, np.int64)
+    # Heads of runs of overlapping requests. Most clusters are two requests whose busy period
+    # is over before the third: closed form (vectorised). Any other goes through the replay.
+    head = inter
+    if inter.size > 1:
+        head = inter[np.concatenate(([True], inter[1:] != inter[:-1] + 1))]
+    k2 = head + 1
+    r1 = r[head]
+    r2 = r[k2]
+    s1 = s.start[head]
+    b1 = s1 + cost[head]  # first body ends
+    lost2 = (exc[k2] == exc[head]) & (r2 < s1)  # same line while its pending bit is set
+    chained = r2 <= b1  # arrives before the body ends: tail-chain 6 cycles after it
+    s2 = np.where(chained, b1 + TAIL_CHAIN_CYCLES, r2 + TAIL_CHAIN_CYCLES)  # or pop preemption
+    f = np.where(lost2, busy_end[head], s2 + cost[k2] + EXIT_CYCLES)
+    k3 = head + 2
+    third = np.full(head.size, NEVER, np.int64)
+    has3 = k3 < n
+    third[has3] = r[k3[has3]]
+    pair = (r2 > r1) & (third >= f)
     period_end = busy_end
-    clustered = np.zeros(n + 1, np.int64)
-    free = 0
-    r_l = r.tolist()
-    exc_l = exc.tolist()
-    cost_l = cost.tolist()
-    for k in inter.tolist():
-        if k < free:
-            continue
-        j, f = _cluster(k, r_l, exc_l, cost_l, s)
-        period_end[k:j] = f
-        clustered[k + 1 : j + 1] = 1
-        free = j
-    s.clustered = np.cumsum(clustered)
-    s.accepted = int(period_end.searchsorted(limit))
+    covered = np.zeros(n, bool)
+    covered[head[pair]] = True
+    covered[k2[pair]] = True
+    if not covered[inter].all():
+        # Replay every other cluster. A pair inside a replayed cluster (its head was not where
+        # the CPU went back to sleep) is not a pair after all.
+        heads = head[pair].tolist()
+        is_pair = set(heads)
+        valid: list[int] = []
+        r_l = r.tolist()
+        exc_l = exc.tolist()
+        cost_l = cost.tolist()
+        free = 0
+        for k in inter.tolist():
+            if k < free:
+                continue
+            if k in is_pair:
+                valid.append(k)
+                free = k + 2
+                continue
+            j, end = _cluster(k, r_l, exc_l, cost_l, s)
+            period_end[k:j] = end
+            free = j
+        pair = np.zeros(head.size, bool)
+        pair[np.searchsorted(head, valid)] = True
+    ph = head[pair]
+    pk = k2[pair]
+    pf = f[pair]
+    period_end[ph] = pf
+    period_end[pk] = pf
+    pl = lost2[pair]
+    s.lost[pk[pl]] = True
+    run2 = ~pl
+    ph, pk = ph[run2], pk[run2]
+    s.start[pk] = s2[pair][run2]
+    s.ovh_in[pk] = TAIL_CHAIN_CYCLES
+    ch = chained[pair][run2]
+    s.ovh_out[ph] = np.where(ch, 0, r2[pair][run2] - b1[pair][run2])
     return s
 
 

@@ -80,7 +80,7 @@ class PinSource(Protocol):
 
     def fire(self, cycle: int) -> None: ...
 
-    def batch(self, limit: int) -> bool: ...
+    def batch(self, heap_next: int, until: int) -> bool: ...
 
 
 class _Frame:
@@ -141,6 +141,7 @@ class Core:
         self._lazy: list[Callable[[int], None]] = []
         self.pins: PinSource | None = None
         self.flushers: list[Callable[[], None]] = []  # fold deferred fast-path statistics
+        self.halt_hooks: list[Callable[[], None]] = []  # complete deferred fast-path work
         self.batch_enabled = True
         self.version = 0  # bumped on every NVIC configuration change (fast-path caches)
         self.halted: str | None = None
@@ -446,6 +447,8 @@ class Core:
     def halt(self, cycle: int, reason: str) -> None:
         """Stop the MCU at ``cycle`` (power cut, reset); the run loop returns."""
         if self.halted is None:
+            for hook in self.halt_hooks:
+                hook()
             self.halted = reason
             self.halt_cycle = cycle
             if self._phase != IDLE:
@@ -486,12 +489,14 @@ class Core:
             if (
                 pins is not None
                 and t == tp
-                and tc == NEVER
-                and not self._pending
+                and not self._dirty
                 and self.batch_enabled
                 and not stop_on_sleep
-                and pins.batch(th if th < until else until)
+                and (tc == NEVER or self._phase == BODY)
+                and pins.batch(th, until)
             ):
+                if self.halted is not None:
+                    return self.now
                 continue
             self.now = t
             if tc == t:

@@ -334,8 +334,9 @@ class Exti:
         self._tptr = ptr
         self.next_cycle = tcyc[ptr] if ptr < n else NEVER
 
-    def batch(self, limit: int) -> bool:
-        """Run the batched fast path on trigger edges before ``limit``; False if it cannot."""
+    def batch(self, heap_next: int, until: int) -> bool:
+        """Run the batched fast path from the next trigger edge (the next heap event is at
+        ``heap_next``, the run ends at ``until``); False if the scalar kernel must serve it."""
         if self.batch_path is None:
             return False
-        return self.batch_path.run(limit)
+        return self.batch_path.run(heap_next, until)

@@ -103,15 +103,70 @@ class Decoder:
         return costs
 
 
+class PrefixDecoder(Decoder):
+    """:class:`Decoder` with the fast path's prefix extension (speculate / advance / intact),
+    written as a plain loop over the scalar rules so that it is an independent second form."""
+
+    def __init__(self, mcu: Mcu, log: bool = False) -> None:
+        super().__init__(mcu, log)
+        self._states: list[tuple[Any, ...]] = []
+        self._runs: list[tuple[int, int, int]] = []
+        self._at = 0
+
+    def _snap(self) -> tuple[Any, ...]:
+        return (tuple(self.state), tuple(self.count), tuple(self.errors))
+
+    def speculate(
+        self, irqs: NDArray[np.int64], idr: NDArray[np.int64], starts: NDArray[np.int64]
+    ) -> NDArray[np.int64]:
+        state, count, errors = list(self.state), list(self.count), list(self.errors)
+        states = [self._snap()]
+        costs = []
+        for irq, value in zip(irqs.tolist(), idr.tolist(), strict=True):
+            axis = (irq - Irq.EXTI0) // 2
+            new = (value >> (2 * axis)) & 3
+            idx = state[axis] * 4 + new
+            state[axis] = new
+            if ILLEGAL[idx]:
+                errors[axis] += 1
+                costs.append(int(COSTS.illegal))
+            elif new == (idx >> 2):
+                costs.append(int(COSTS.same))
+            else:
+                count[axis] += int(QUAD[idx])
+                costs.append(int(COSTS.edge))
+            states.append((tuple(state), tuple(count), tuple(errors)))
+        self._states = states
+        self._runs = list(
+            zip(starts.tolist(), (irqs - Irq.EXTI0).tolist(), idr.tolist(), strict=True)
+        )
+        self._at = 0
+        return np.array(costs, np.int64)
+
+    def advance(self, runs: int) -> None:
+        st, ct, er = self._states[runs]
+        self.state, self.count, self.errors = list(st), list(ct), list(er)
+        if self.log is not None:
+            self.log.extend(self._runs[self._at : runs])
+        self._at = runs
+
+    def intact(self, runs: int) -> bool:
+        if self._snap() != self._states[runs]:
+            return False
+        self._at = runs
+        return True
+
+
 def decoder_mcu(
     *,
     fast: bool = True,
     trace: bool = True,
     priorities: tuple[int, ...] = (1, 1, 1, 1),
     log: bool = True,
+    prefix: bool = False,
 ) -> tuple[Mcu, Decoder]:
     mcu = Mcu(McuConfig(trace=trace, fast=fast))
-    dec = Decoder(mcu, log=log)
+    dec = PrefixDecoder(mcu, log=log) if prefix else Decoder(mcu, log=log)
     mcu.exti.configure(0b1111, rising=True, falling=True)
     for line in range(4):
         mcu.nvic.set_handler(Irq.EXTI0 + line, dec.handler(line), priorities[line], batch=dec)
