@@ -71,10 +71,16 @@ class FramePort(Protocol):
 
 
 def _pump(
-    data: bytes, send: Callable[[memoryview], int], fd: int, block: bool, counters: PortCounters
-) -> None:
+    data: bytes,
+    send: Callable[[memoryview], int],
+    fd: int,
+    block: bool,
+    counters: PortCounters,
+    keep: bool = False,
+) -> int:
     """Write ``data`` with ``send`` (bytes taken, 0 when full, -1 when gone); without ``block``
-    what does not fit now is dropped and counted, with it we wait until the reader takes it."""
+    what does not fit now is dropped and counted (or, with ``keep``, left to the caller), with
+    it we wait until the reader takes it. Returns the bytes taken."""
     view = memoryview(data)
     while view:
         n = send(view)
@@ -86,7 +92,9 @@ def _pump(
             select.select([], [fd], [], 0.05)
         elif view:
             break
-    counters.dropped += len(view)
+    if not keep:
+        counters.dropped += len(view)
+    return len(data) - len(view)
 
 
 class PtyPort:
@@ -150,10 +158,13 @@ class PtyPort:
         self.counters.bytes_in += len(data)
         return data
 
-    def write(self, data: bytes, block: bool = False) -> None:
+    def write(self, data: bytes, block: bool = False, keep: bool = False) -> int:
+        """Write ``data``; returns the bytes the pty took. What it cannot take now is dropped
+        and counted, unless ``keep`` (the caller holds it) or ``block`` (wait for the host)."""
         if self._master < 0:
-            self.counters.dropped += len(data)
-            return
+            if not keep:
+                self.counters.dropped += len(data)
+            return 0
         master = self._master
 
         def send(view: memoryview) -> int:
@@ -166,7 +177,7 @@ class PtyPort:
                     raise
                 return 0
 
-        _pump(data, send, master, block, self.counters)
+        return _pump(data, send, master, block, self.counters, keep)
 
     def close(self) -> None:
         self.unplug()
@@ -287,13 +298,20 @@ class TcpPort:
 
 
 class SlcanPort:
-    """An slcan USB-CAN adapter on a pty: the host runs python-can's ``slcan`` interface on it."""
+    """An slcan USB-CAN adapter on a pty: the host runs python-can's ``slcan`` interface on it.
+
+    Like a real adapter whose USB buffer is full, it drops whole frames when the host does not
+    read (counted in ``adapter.counters.frames_dropped_full``), never part of a line: a line the
+    pty took in part is completed before anything else is sent, so the host never reads a torn
+    line.
+    """
 
     def __init__(self, base: int = DEFAULT_BASE_ID, folder: Path | None = None) -> None:
         self._pty = PtyPort(folder)
         self.adapter = SlcanAdapter()
         self.base = base
         self.counters = self._pty.counters
+        self._held = bytearray()  # the rest of a line the pty took in part, command replies
 
     @property
     def url(self) -> str:
@@ -304,22 +322,35 @@ class SlcanPort:
     def fileno(self) -> int | None:
         return self._pty.fileno()
 
+    def _flush(self, block: bool = False) -> None:
+        if self._held:
+            del self._held[: self._pty.write(bytes(self._held), block, keep=True)]
+
     def read_frames(self) -> list[tuple[int, bytes]]:
         data = self._pty.read()
-        if not data:
-            return []
-        reply, frames = self.adapter.feed(data)
-        if reply:
-            self._pty.write(reply)
+        frames: list[tuple[int, bytes]] = []
+        if data:
+            reply, frames = self.adapter.feed(data)
+            self._held += reply  # a few bytes the host waits for: never dropped
+        self._flush()
         return frames
 
     def write_frames(self, frames: list[tuple[int, bytes]], block: bool = False) -> None:
-        lines = b"".join(self.adapter.frame_line(can_id, data) for can_id, data in frames)
-        if lines:
-            self._pty.write(lines, block)
+        self._flush(block)
+        for can_id, data in frames:
+            line = self.adapter.frame_line(can_id, data)
+            if not line:
+                continue
+            if self._held and not block:
+                self.adapter.counters.frames_dropped_full += 1
+                self.counters.dropped += len(line)
+                continue
+            taken = self._pty.write(line, block, keep=True)
+            self._held += line[taken:]
 
     def unplug(self) -> None:
         self._pty.unplug()
+        self._held.clear()
         self.adapter = SlcanAdapter()  # a replugged adapter starts closed, as after power-up
 
     def replug(self) -> None:

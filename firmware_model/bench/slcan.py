@@ -38,13 +38,14 @@ _MAX_LINE = 64  # longer than any command: an extended frame with 8 data bytes i
 
 @dataclass
 class SlcanCounters:
-    """What the adapter saw."""
+    """What the adapter saw; ``frames_dropped_full``: frames its host did not read in time."""
 
     commands: int = 0
     errors: int = 0
     frames_from_host: int = 0
     frames_to_host: int = 0
     frames_dropped_closed: int = 0
+    frames_dropped_full: int = 0
 
 
 @dataclass
