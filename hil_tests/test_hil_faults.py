@@ -24,6 +24,7 @@ from hilbench import (
     Scoreboard,
     StartBoard,
     raw_of,
+    read_socket_bytes,
     score_against_capture,
 )
 
@@ -112,7 +113,7 @@ def test_host_reconnects_after_an_unplug_and_reports_the_gap(
              f"gap of {first_after.lost_before} poses for {UNPLUG_FOR_S} s unplugged")  # fmt: skip
     sb.equal(first_after.lost_before, first_after.seq - before.seq - 1, "gap vs sequence")
     sb.equal(resumed.poses_lost, first_after.lost_before, "resumed event's poses_lost")
-    sb.check(before.t_device_s < UNPLUG_AT_S + 0.01, f"pose {before} after the unplug")
+    sb.check(before.t_device_s < UNPLUG_AT_S, f"pose {before} after the unplug")
     sb.check(gone.t_host_s <= back.t_host_s <= resumed.t_host_s, "event order")
     sb.equal((stats.disconnects, stats.reconnects), (1, 1), "disconnects, reconnects")
     sb.equal(stats.poses_lost, first_after.lost_before, "poses lost in all")
@@ -121,3 +122,19 @@ def test_host_reconnects_after_an_unplug_and_reports_the_gap(
     sb.figures.update(gap=first_after.lost_before, down_s=round(back.down_s, 3))
     print(sb.report())
     sb.assert_clean()
+
+
+def test_unplug_happens_at_its_simulated_time_whatever_the_loop_step(
+    start: StartBoard, tmp_path: Path
+) -> None:
+    """The port vanishes at AT: a pyserial reader of a free-running board (10 ms loop steps)
+    gets every byte the board completed before AT and nothing after it."""
+    capture = tmp_path / "sent.bin"
+    spec = BoardSpec(free_run=True, duration_s=1.0, faults="unplug=0.4055+0.2", capture=capture)
+    board = start("tcp", spec)
+    got = CaptureReference.parse(read_socket_bytes(board.urls.host))
+    assert board.server.wait() == 0
+    sent = CaptureReference.from_file(capture)
+    last = got.poses[got.order[-1]]
+    assert got.order == sent.order[: len(got.order)], "a pose missing before the unplug"
+    assert 404_000 <= last.t_us <= 405_000, f"the last pose before the unplug at 405.5 ms: {last}"

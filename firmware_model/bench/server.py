@@ -194,6 +194,13 @@ class BenchServer:
         self._truth_period = max(1, round(self.rig.clock_hz / options.truth_rate_hz))
         self._next_board = 0
         self._unplugged = False
+        # Unplug windows as [start, end) cycles: the loop never advances past an edge, so the
+        # port vanishes at its simulated time whatever the step (10 ms free-running, up to
+        # MAX_STEP_S when catching up).
+        self._unplug_windows = [
+            (self.rig.cycles(at_s, "ceil"), self.rig.cycles(at_s + for_s, "ceil"))
+            for at_s, for_s in options.faults.unplug
+        ]
 
     # -------------------------------------------------------------------- info
     @property
@@ -256,6 +263,7 @@ class BenchServer:
                     target = min(target, rig.now + max_step)
                 if end_cycle is not None:
                     target = min(target, end_cycle)
+                target = min(target, self._next_unplug_edge(target))
                 if target > rig.now:
                     self._deliver(rig.advance(target), block=opts.free_run)
                 if not opts.free_run:
@@ -288,8 +296,15 @@ class BenchServer:
                 rig.host_write(data)
                 self.report.host_bytes_in += len(data)
 
+    def _next_unplug_edge(self, target: int) -> int:
+        """The first unplug or replug cycle after now, if before ``target``, else ``target``."""
+        now = self.rig.now
+        edges = [c for window in self._unplug_windows for c in window if now < c < target]
+        return min(edges, default=target)
+
     def _unplug_schedule(self) -> None:
-        unplugged = self.options.faults.unplugged(self.rig.time_s)
+        now = self.rig.now
+        unplugged = any(start <= now < end for start, end in self._unplug_windows)
         if unplugged and not self._unplugged:
             self.port.unplug()
             self.report.unplugs += 1
