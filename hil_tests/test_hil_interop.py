@@ -4,10 +4,13 @@ TCP board; a free-running board with a seed sends the same bytes every run."""
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +115,11 @@ def test_host_library_poses_equal_cantools_decoding_of_the_live_frames(start: St
     sb.assert_clean()
 
 
+def _address(url: str) -> tuple[str, int]:
+    host_part, _, port = url.removeprefix("socket://").rpartition(":")
+    return host_part, int(port)
+
+
 def _decode_cli(path: Path) -> tuple[list[dict[str, Any]], dict[str, int]]:
     """Run the real ``opws decode --json`` on a capture: its frames and its stats."""
     out = subprocess.run(
@@ -173,3 +181,21 @@ def test_free_run_with_a_seed_is_byte_identical_run_after_run(
     assert first_read == first_capture, "the pyserial reader got other bytes than were sent"
     assert second_read == second_capture
     assert other_capture != first_capture, "seed 12 sent the bytes of seed 11"
+
+
+def test_free_run_waits_for_a_reader_that_flushes_its_input_on_open(
+    start: StartBoard, tmp_path: Path
+) -> None:
+    """pyserial's ``socket://`` discards what arrived while it was opening the port; a free
+    running board must not have sent anything then, or the reader loses the start."""
+    board = start("tcp", free_run=True, duration_s=0.3)
+    with socket.create_connection(_address(board.urls.host), timeout=5.0) as sock:
+        time.sleep(0.05)  # a slow open (pyserial's connect, then reset_input_buffer)
+        sock.setblocking(False)
+        with contextlib.suppress(BlockingIOError):
+            flushed = sock.recv(1 << 20)
+            assert not flushed, f"{len(flushed)} bytes sent before the reader was ready"
+        sock.setblocking(True)
+        data = b"".join(iter(lambda: sock.recv(65536), b""))
+    assert board.server.wait() == 0
+    assert CaptureReference.parse(data).order[:3] == [0, 1, 2]

@@ -38,6 +38,8 @@ LAG_LIMIT_S = 0.05
 MAX_STEP_S = 0.05
 #: Simulated time per loop when free-running (s).
 FREE_RUN_STEP_S = 0.01
+#: Wall time between a TCP client's connection and the start of a free run (s).
+FREE_RUN_SETTLE_S = 0.2
 PORT_FORMS = "pty, tcp:PORT (tcp:0 picks a free port), slcan, virtual:CHANNEL"
 
 
@@ -231,6 +233,12 @@ class BenchServer:
         if opts.free_run and isinstance(self.port, TcpPort):
             while not self._stop.is_set() and not self.port.wait_for_client(0.1):
                 self.drive.poll()
+            # A client may discard what arrives while it opens the port (pyserial's socket://
+            # resets its input buffer right after connecting): give it time to settle first.
+            settle_until = time.monotonic() + FREE_RUN_SETTLE_S
+            while not self._stop.is_set() and time.monotonic() < settle_until:
+                self.drive.poll()
+                self._wait(0.01)
         wall0 = time.monotonic()
         sim0 = rig.now
         free_step = rig.cycles(FREE_RUN_STEP_S, "ceil")
