@@ -40,6 +40,10 @@ FRAME_SIZE = 36
 CRC_SPAN = 32
 _CRC_AFTER_HEADER = crc32_mpeg2(HEADER, INIT)
 
+_FRAME_BAD = int(StatusFlag.GYRO_FRAME_BAD)
+_SEQ_GAP = int(StatusFlag.GYRO_SEQ_GAP)
+_STATUS = int(StatusFlag.GYRO_STATUS)
+
 #: A sink takes an accepted yaw delta (signed BA64) and returns the cycles it took.
 Sink = Callable[[int], int]
 
@@ -185,7 +189,7 @@ class GyroReceiver:
         self._last_seq: int | None = None
         self._hunted = 0
         self.counters = GyroCounters()
-        self.last_frame: GyroFrame | None = None
+        self._last_raw: bytes | None = None
         self.status_fault = False
         self.bad_latched = False
         self.gap_latched = False
@@ -205,12 +209,12 @@ class GyroReceiver:
         GYRO_STATUS (the last CRC-valid frame's yaw gyro was not valid)."""
         bits = 0
         if self.bad_latched:
-            bits |= StatusFlag.GYRO_FRAME_BAD
+            bits |= _FRAME_BAD
         if self.gap_latched:
-            bits |= StatusFlag.GYRO_SEQ_GAP
+            bits |= _SEQ_GAP
         if self.status_fault:
-            bits |= StatusFlag.GYRO_STATUS
-        return int(bits)
+            bits |= _STATUS
+        return bits
 
     # ---- the two feeding paths -------------------------------------------------------------
 
@@ -292,22 +296,30 @@ class GyroReceiver:
             return 0
         return _costs.FRAME_CHECK.cycles + self._complete()
 
+    @property
+    def last_frame(self) -> GyroFrame | None:
+        """The last CRC-valid frame (accepted or refused), or ``None``."""
+        raw = self._last_raw
+        return None if raw is None else decode_frame(raw)
+
     def _complete(self) -> int:
         buf = self._buf
         if _word(buf, 32) != self._crc:
             return self._refuse(FrameFault.CRC) + self._resync()
         self._n = 0
-        frame = decode_frame(buf)
-        self.last_frame = frame
-        seq = frame.sequence
-        if frame.status & 0x88 or seq & 0x80:
+        raw = bytes(buf)
+        self._last_raw = raw  # decoded when asked for (last_frame)
+        status = raw[28]
+        seq = raw[29]
+        if status & 0x88 or seq & 0x80:
             return self._refuse(FrameFault.FORMAT)
         if seq == self._last_seq:
             return self._refuse(FrameFault.STUCK)
         self._advance_seq(seq)
-        if any((w >> 23) & 0xFF == 0xFF for w in (*frame.gyro_words, *frame.accel_words)):
+        # An exponent of all ones (NaN/Inf) in any of the six float words (bytes 4..27).
+        if any((raw[k] & 0x7F) == 0x7F and raw[k + 1] & 0x80 for k in range(4, 28, 4)):
             return self._refuse(FrameFault.VALUE)
-        self.status_fault = not frame.status & self._yaw_bit
+        self.status_fault = not status & self._yaw_bit
         if self.status_fault:
             return self._refuse(FrameFault.STATUS)
         delta = f32_to_ba64(_word(buf, self._yaw_at))

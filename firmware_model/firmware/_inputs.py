@@ -135,33 +135,32 @@ class ExtiEncoders:
     def speculate(
         self, irqs: NDArray[np.int64], idr: NDArray[np.int64], starts: NDArray[np.int64]
     ) -> NDArray[np.int64]:
-        """Each run's cost, as :meth:`run_batch` gives, without applying the runs: each
-        decoder's state after every prefix of them is kept for :meth:`advance`."""
+        """Each run's cost, as :meth:`run_batch` gives, without applying the runs; per axis
+        the AB states read and the running sums are kept for :meth:`advance`."""
         n = irqs.size
         costs = np.full(n, _LEGAL, np.int64)
         is_y = irqs >= Irq.EXTI2
         spec = []
         for a, dec in enumerate(self.decoders):
-            sel = is_y if a else ~is_y
-            idx = np.flatnonzero(sel)
-            m = idx.size
-            key = np.empty(m + 1, np.int64)
+            idx = np.flatnonzero(is_y if a else ~is_y)  # this axis's runs, in order
+            key = np.empty(idx.size + 1, np.int64)
             key[0] = dec.state
             key[1:] = _AB_OF[(idr[idx] >> (2 * a)) & 3]
             tr = (key[:-1] << 2) | key[1:]
-            runs = np.zeros(n + 1, np.int64)  # runs of this axis among the first k
-            np.cumsum(sel, out=runs[1:])
-            move = np.zeros(m + 1, np.int64)
+            move = np.empty(idx.size + 1, np.int64)
+            move[0] = 0
             np.cumsum(_MOVE[tr], out=move[1:])
+            odd = None
             bad = _IS_ILLEGAL[tr]
-            n_bad = np.zeros(m + 1, np.int64)
-            np.cumsum(bad, out=n_bad[1:])
-            n_still = np.zeros(m + 1, np.int64)
-            np.cumsum(_IS_STILL[tr], out=n_still[1:])
-            if n_bad[-1]:
+            still = _IS_STILL[tr]
+            if bad.any() or still.any():
+                n_bad = np.zeros(idx.size + 1, np.int64)
+                np.cumsum(bad, out=n_bad[1:])
+                n_still = np.zeros(idx.size + 1, np.int64)
+                np.cumsum(still, out=n_still[1:])
+                odd = (n_bad, n_still)
                 costs[idx[bad]] = _ILLEGAL
-            odd = None if not (n_bad[-1] or n_still[-1]) else (n_bad[runs], n_still[runs])
-            spec.append((key[runs], move[runs], odd, dec.count, dec.illegal, dec.still))
+            spec.append((idx, key, move, odd, dec.count, dec.illegal, dec.still))
         self._spec = spec
         self._at = 0
         self._last = self._fields()
@@ -170,23 +169,29 @@ class ExtiEncoders:
     def _prefix(self, runs: int) -> tuple[int, ...]:
         """Both decoders' fields after the first ``runs`` speculated runs."""
         out: list[int] = []
-        for state, move, odd, c0, i0, s0 in self._spec:
+        for idx, key, move, odd, c0, i0, s0 in self._spec:
+            j = int(idx.searchsorted(runs))  # runs of this axis among the first ``runs``
             ill, still = i0, s0
             if odd is not None:
-                ill, still = i0 + int(odd[0][runs]), s0 + int(odd[1][runs])
-            out += (int(state[runs]), wrap_i32(c0 + int(move[runs])), ill, still)
+                ill, still = i0 + int(odd[0][j]), s0 + int(odd[1][j])
+            out += (int(key[j]), wrap_i32(c0 + int(move[j])), ill, still)
         return tuple(out)
 
     def advance(self, runs: int) -> None:
         """Set both decoders to their state after the first ``runs`` speculated runs."""
-        for dec, (state, move, odd, c0, i0, s0) in zip(self.decoders, self._spec, strict=True):
-            dec.state = int(state[runs])
-            dec.count = wrap_i32(c0 + int(move[runs]))
-            if odd is not None:
-                dec.illegal = i0 + int(odd[0][runs])
-                dec.still = s0 + int(odd[1][runs])
+        dx, dy = self.decoders
+        (
+            dx.state,
+            dx.count,
+            dx.illegal,
+            dx.still,
+            dy.state,
+            dy.count,
+            dy.illegal,
+            dy.still,
+        ) = fields = self._prefix(runs)
         self._at = runs
-        self._last = self._fields()
+        self._last = fields
 
     def intact(self, runs: int) -> bool:
         """Whether the decoders are as after the first ``runs`` speculated runs."""

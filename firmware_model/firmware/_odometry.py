@@ -32,6 +32,7 @@ from firmware_model.firmware._intmath import (
     INT32_MIN,
     INT64_MAX,
     INT64_MIN,
+    MASK32,
     MASK64,
     check_i64,
     mac32x64,
@@ -52,11 +53,32 @@ from firmware_model.firmware._qformat import (
     ba32_to_ba64,
     ba64_to_ba32,
     f32_to_ba64,
-    q24_to_um,
     um_to_q24,
 )
 from firmware_model.firmware._trig import sin_cos_q62
 from protocol.catalogue import StatusFlag
+
+_H31 = 1 << 31
+_R24 = 1 << 23
+_GYRO_TIMEOUT = int(StatusFlag.GYRO_TIMEOUT)
+_ENC_X_FAULT = int(StatusFlag.ENC_X_FAULT)
+_ENC_Y_FAULT = int(StatusFlag.ENC_Y_FAULT)
+_POSE_SET = int(StatusFlag.POSE_SET)
+_R30 = 1 << 29
+_R38 = 1 << 37
+_R56 = 1 << 55
+_R62 = 1 << 61
+_R70 = 1 << 69
+_R83 = 1 << 82
+
+
+def _mul64_checked(a: int, b: int) -> int:
+    """``mul64(a, b, 62)`` written out (the helper raises when the result leaves int64)."""
+    r = (a * b + _R62) >> 62
+    if not INT64_MIN <= r <= INT64_MAX:
+        mul64(a, b, 62)
+    return r
+
 
 #: A count change above this in one step is a fault (ENC_*_FAULT), not motion: 32767 counts
 #: in one ΔT is beyond any EXTI rate and is the limit of the 16-bit timer unwrap.
@@ -291,9 +313,149 @@ class FixedOdometry:
     def step(self, count_x: int, count_y: int) -> int:
         """One ΔT step with the counters latched at its end (hardware sense, int32).
 
+        :meth:`step_reference` with the integer helpers written out: the same operations,
+        roundings and int32/int64 range checks in the same order (a failing check calls the
+        helper, which raises its own error), bit for bit; tests compare the two. The C port
+        follows :meth:`step_reference`.
+
         Returns:
             The cycles this step took (its path: method, reported point, set_pose, bias).
         """
+        d = self._d
+        cycles = 0
+        if self._pending_pose is not None:
+            self._apply_pose()
+            cycles += self._cost_pose
+        count_x = ((count_x + _H31) & MASK32) - _H31
+        count_y = ((count_y + _H31) & MASK32) - _H31
+        nx = ((count_x - self._cx + _H31) & MASK32) - _H31
+        ny = ((count_y - self._cy + _H31) & MASK32) - _H31
+        self._cx, self._cy = count_x, count_y
+        if not -MAX_COUNTS_PER_STEP <= nx <= MAX_COUNTS_PER_STEP:
+            self.count_jumps[0] += 1
+            self._enc_latched[0] = True
+            nx = 0
+        if not -MAX_COUNTS_PER_STEP <= ny <= MAX_COUNTS_PER_STEP:
+            self.count_jumps[1] += 1
+            self._enc_latched[1] = True
+            ny = 0
+        nx *= d.dir_x
+        ny *= d.dir_y
+        g = self._pending
+        self._pending = 0
+        self._silent = 0 if self._pending_frames else self._silent + 1
+        self._pending_frames = 0
+        self._gyro_sum = (self._gyro_sum + g) & MASK64
+        self.steps += 1
+        if self._bias_state == BiasState.ESTIMATING:
+            return cycles + self._bias_step_update(g, nx, ny)
+
+        lo, hi = INT64_MIN, INT64_MAX
+        a = d.gyro_scale_q30
+        b = g - self._bias_step
+        phi = (a * b + _R30) >> 30  # BA64 delta
+        if not (INT32_MIN <= a <= INT32_MAX and lo <= phi <= hi):
+            mul32x64(a, b, 30)
+        phi_rad = (phi * PI_Q61 + _R62) >> 62  # RAD_Q62
+        if not lo <= phi_rad <= hi:
+            mul64(phi, PI_Q61, 62)
+        sh = d.wheel_x_shift
+        m = d.wheel_x_mant
+        dx = (nx * m + (1 << (sh - 1))) >> sh  # STEP_Q32
+        if not (INT32_MIN <= nx <= INT32_MAX and lo <= dx <= hi):
+            mul32x64(nx, m, sh)
+        sh = d.wheel_y_shift
+        m = d.wheel_y_mant
+        dy = (ny * m + (1 << (sh - 1))) >> sh
+        if not (INT32_MIN <= ny <= INT32_MAX and lo <= dy <= hi):
+            mul32x64(ny, m, sh)
+        a = d.lever_x_um
+        t = (a * phi_rad + _R30) >> 30
+        if not (INT32_MIN <= a <= INT32_MAX and lo <= t <= hi):
+            mul32x64(a, phi_rad, 30)
+        sx = dx + t
+        a = d.lever_y_um
+        t = (a * phi_rad + _R30) >> 30
+        if not (INT32_MIN <= a <= INT32_MAX and lo <= t <= hi):
+            mul32x64(a, phi_rad, 30)
+        ty = dy - t
+        sec, tan = d.sec_alpha_q62, d.tan_alpha_q62
+        sy = (ty * sec + sx * tan + _R62) >> 62
+        if not lo <= sy <= hi:
+            mac64(ty, sec, sx, tan, 62)
+        th0 = self._th
+        method = d.method
+        if method == 0:
+            sn, cs = self._sin, self._cos
+        else:
+            sn, cs = sin_cos_q62(th0 + (phi >> 1))
+            if method == 2:
+                h = phi_rad >> 1
+                h2 = _mul64_checked(h, h)
+                f = INV5040_Q62 - _mul64_checked(h2, INV362880_Q62)
+                f = INV120_Q62 - _mul64_checked(h2, f)
+                f = INV6_Q62 - _mul64_checked(h2, f)
+                f = ONE_Q62 - _mul64_checked(h2, f)
+                sx = _mul64_checked(sx, f)
+                sy = _mul64_checked(sy, f)
+        u = (sx * cs - sy * sn + _R70) >> 70  # STEP_Q32 * Q62 >> 70 -> POS_Q24
+        if not lo <= u <= hi:
+            mac64(sx, cs, -sy, sn, 70)
+        v = (sx * sn + sy * cs + _R70) >> 70
+        if not lo <= v <= hi:
+            mac64(sx, sn, sy, cs, 70)
+        xr = self._xr + u
+        yr = self._yr + v
+        if not (lo <= xr <= hi and lo <= yr <= hi):
+            raise FixedPointOverflowError("odometer position left the int64 range")
+        self._xr, self._yr = xr, yr
+        th1 = (th0 + phi) & MASK64
+        self._th = th1
+        sn, cs = sin_cos_q62(th1)
+        self._sin, self._cos = sn, cs
+        if d.centre:
+            a, c = d.centre_x_um, d.centre_y_um
+            if not (INT32_MIN <= a <= INT32_MAX and INT32_MIN <= -c <= INT32_MAX):
+                mac32x64(a, cs, -c, sn, 38)
+            u = (a * cs - c * sn + _R38) >> 38
+            if not lo <= u <= hi:
+                mac32x64(a, cs, -c, sn, 38)
+            if not INT32_MIN <= c <= INT32_MAX:
+                mac32x64(a, sn, c, cs, 38)
+            v = (a * sn + c * cs + _R38) >> 38
+            if not lo <= v <= hi:
+                mac32x64(a, sn, c, cs, 38)
+            px = xr + u
+            py = yr + v
+        else:
+            px, py = xr, yr
+        inv = d.inv_step_q32
+        ex = px - self._px
+        if not lo <= ex <= hi:
+            check_i64(ex)
+        vx = (ex * inv + _R56) >> 56
+        if not lo <= vx <= hi:
+            mul64(ex, inv, 56)
+        ey = py - self._py
+        if not lo <= ey <= hi:
+            check_i64(ey)
+        vy = (ey * inv + _R56) >> 56
+        if not lo <= vy <= hi:
+            mul64(ey, inv, 56)
+        om = d.omega_q20
+        w = (phi * om + _R83) >> 83
+        if not lo <= w <= hi:
+            mul64(phi, om, 83)
+        self._vel = VelocityRaw(
+            INT32_MAX if vx > INT32_MAX else INT32_MIN if vx < INT32_MIN else vx,
+            INT32_MAX if vy > INT32_MAX else INT32_MIN if vy < INT32_MIN else vy,
+            INT32_MAX if w > INT32_MAX else INT32_MIN if w < INT32_MIN else w,
+        )
+        self._px, self._py = px, py
+        return cycles + self._cost_run
+
+    def step_reference(self, count_x: int, count_y: int) -> int:
+        """:meth:`step` written with the integer helpers, as the C port follows it."""
         d = self._d
         cycles = 0
         if self._pending_pose is not None:
@@ -406,8 +568,15 @@ class FixedOdometry:
     # ---- outputs ---------------------------------------------------------------------------
 
     def pose_raw(self) -> PoseRaw:
-        """The reported point's pose as the ``pose`` message's raw fields."""
-        return PoseRaw(q24_to_um(self._px), q24_to_um(self._py), ba64_to_ba32(self._th))
+        """The reported point's pose as the ``pose`` message's raw fields (``q24_to_um`` and
+        ``ba64_to_ba32`` written out)."""
+        x = (self._px + _R24) >> 24
+        y = (self._py + _R24) >> 24
+        return PoseRaw(
+            INT32_MAX if x > INT32_MAX else INT32_MIN if x < INT32_MIN else x,
+            INT32_MAX if y > INT32_MAX else INT32_MIN if y < INT32_MIN else y,
+            (((((self._th & MASK64) + _H31) >> 32) + _H31) & MASK32) - _H31,
+        )
 
     def velocity_raw(self) -> VelocityRaw:
         """The reported point's velocity over the last step, field frame, raw fields."""
@@ -449,14 +618,14 @@ class FixedOdometry:
         """
         bits = 0
         if self._silent >= self._d.timeout_steps:
-            bits |= StatusFlag.GYRO_TIMEOUT
+            bits |= _GYRO_TIMEOUT
         if self._enc_latched[0]:
-            bits |= StatusFlag.ENC_X_FAULT
+            bits |= _ENC_X_FAULT
         if self._enc_latched[1]:
-            bits |= StatusFlag.ENC_Y_FAULT
+            bits |= _ENC_Y_FAULT
         if self._pose_set_latched:
-            bits |= StatusFlag.POSE_SET
-        return int(bits)
+            bits |= _POSE_SET
+        return bits
 
     def clear_latched(self) -> None:
         """Clear the latched flags (once a pose carrying them has been queued)."""

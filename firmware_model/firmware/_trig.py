@@ -57,9 +57,40 @@ SIN_TABLE_Q62: tuple[int, ...] = tuple(_sin_big(j, 512, 62) for j in range(QUART
 def sin_cos_q62(angle: int) -> tuple[int, int]:
     """(sin, cos) of a BA64 angle in Q62 (value * 2^62); any int, taken modulo 2^64.
 
+    The products are the ``mul64``/``mac64`` of :func:`sin_cos_q62_reference` written out
+    (same roundings, bit for bit; tests compare the two). None can leave int64: ``|b| <=
+    2^53`` gives ``|x| < 2^54``, ``x^2 < 2^46``, and the final sums are below ``2^63``.
+
     Returns:
         ``(sin, cos)``, each within 3e-18 of the exact value (|result| <= 2^62 + 16).
     """
+    a = angle & MASK64
+    i = ((a + (1 << 53)) >> 54) & 1023
+    b = ((a - (i << 54) + (1 << 63)) & MASK64) - (1 << 63)  # signed, |b| <= 2^53
+    j = i & 255
+    table = SIN_TABLE_Q62
+    quadrant = i >> 8
+    if quadrant == 0:
+        s0, c0 = table[j], table[QUARTER - j]
+    elif quadrant == 1:
+        s0, c0 = table[QUARTER - j], -table[j]
+    elif quadrant == 2:
+        s0, c0 = -table[j], -table[QUARTER - j]
+    else:
+        s0, c0 = -table[QUARTER - j], table[j]
+    r = _ROUND62
+    x = (b * PI_Q61 + r) >> 62  # radians, Q62
+    x2 = (x * x + r) >> 62
+    sx = x - ((x * ((x2 * (INV6_Q62 - ((x2 * INV120_Q62 + r) >> 62)) + r) >> 62) + r) >> 62)
+    cx = ONE_Q62 - ((x2 * (HALF_Q62 - ((x2 * INV24_Q62 + r) >> 62)) + r) >> 62)
+    return (s0 * cx + c0 * sx + r) >> 62, (c0 * cx - s0 * sx + r) >> 62
+
+
+_ROUND62 = 1 << 61
+
+
+def sin_cos_q62_reference(angle: int) -> tuple[int, int]:
+    """:func:`sin_cos_q62` with the integer helpers (the form the C port follows)."""
     a = angle & MASK64
     i = ((a + (1 << 53)) >> 54) & 1023
     b = ((a - (i << 54) + (1 << 63)) & MASK64) - (1 << 63)  # signed, |b| <= 2^53

@@ -141,6 +141,7 @@ class ExtiBatchPath:
         self._fails = 0
         self._verify = False  # handler code ran since the batch object was last advanced
         self._prefix_type: type | None = None
+        self._retired: list[tuple[_Plan, list[tuple[int, int, int, int]]]] = []
         self._prefix = False
         core.add_lazy(self._sync)
         core.halt_hooks.append(self._apply)
@@ -299,7 +300,11 @@ class ExtiBatchPath:
         """Account for periods ``p .. pb-1`` (edges ``a .. b-1``, runs ``ia .. ib-1``)."""
         core = self._core
         exti = self._exti
-        plan.ranges.append((p, pb))
+        ranges = plan.ranges
+        if ranges and ranges[-1][1] == a:
+            ranges[-1] = (ranges[-1][0], b, ranges[-1][2], ib)
+        else:
+            ranges.append((a, b, ia, ib))
         n = b - a
         core.events += n
         self.edges += n
@@ -471,76 +476,101 @@ class ExtiBatchPath:
 
     # ----------------------------------------------------------------- statistics
     def _retire(self, plan: _Plan) -> None:
-        """Fold the statistics of the served part of ``plan`` into the MCU's counters."""
-        if not plan.ranges:
-            return
-        rng = plan.ranges
-        plan.ranges = []
-        ps, ib = plan.ps, plan.inv_before
-        if len(rng) == 1:
-            p, pb = rng[0]
-            e_sel: Any = slice(int(ps[p]), int(ps[pb]))
-            i_sel: Any = slice(int(ib[p]), int(ib[pb]))
-        else:
-            arr = np.asarray(rng, np.int64)
-            e_sel = _mask(ps[arr[:, 0]], ps[arr[:, 1]], plan.r.size)
-            i_sel = _mask(ib[arr[:, 0]], ib[arr[:, 1]], plan.inv_edge.size)
-        inv_edge = plan.inv_edge[i_sel]
-        li = plan.lines[inv_edge]  # lines 0..4: one exception each
-        count = np.bincount(li, minlength=5)
-        body = np.bincount(li, weights=plan.inv_cost[i_sel], minlength=5)
-        sched = plan.sched
-        lines = plan.lines[e_sel]
-        if sched.lost is None:
-            lat_sum = count * ENTRY_CYCLES
-            ovh_sum = count * _SOLO
-            lat_min = [ENTRY_CYCLES] * 5
-            lat_max = [ENTRY_CYCLES] * 5
-            req = np.bincount(lines, minlength=16)
-            lost_n = None
-        else:
-            lat = plan.inv_start[i_sel] - plan.r[inv_edge]
-            ovh = sched.ovh_in[inv_edge] + sched.ovh_out[inv_edge]
-            lat_sum = np.bincount(li, weights=lat, minlength=5)
-            ovh_sum = np.bincount(li, weights=ovh, minlength=5)
-            odd = np.flatnonzero(lat != ENTRY_CYCLES)
-            lo = np.full(5, ENTRY_CYCLES, np.int64)
-            hi = np.full(5, ENTRY_CYCLES, np.int64)
-            if odd.size:
-                solo = count - np.bincount(li[odd], minlength=5)
-                lo[solo == 0] = NEVER
-                hi[solo == 0] = -1
-                np.minimum.at(lo, li[odd], lat[odd])
-                np.maximum.at(hi, li[odd], lat[odd])
-            lat_min = lo.tolist()
-            lat_max = hi.tolist()
-            lost = sched.lost[e_sel]
-            req = np.bincount(lines[~lost], minlength=16)
-            lost_n = np.bincount(lines[lost], minlength=16) if lost.any() else None
-        core = self._core
-        line_exc = self._exti._line_exc
-        for line in np.flatnonzero(count).tolist():
-            core.add_batch_stats(
-                line_exc[line],
-                int(count[line]),
-                int(lat_sum[line]),
-                int(lat_min[line]),
-                int(lat_max[line]),
-                int(body[line]),
-                int(ovh_sum[line]),
-            )
-        exti = self._exti
-        for line in np.flatnonzero(req).tolist():
-            exti._requests[line] += int(req[line])
-        if lost_n is not None:
-            for line in np.flatnonzero(lost_n).tolist():
-                exti._lost_edges[line] += int(lost_n[line])
+        """Keep the served part of ``plan`` for the statistics (folded in bulk)."""
+        if plan.ranges:
+            self._retired.append((plan, plan.ranges))
+            plan.ranges = []
+            if len(self._retired) >= 32:
+                self._fold()
 
     def flush(self) -> None:
         """Fold the deferred statistics of served edges into the MCU's counters."""
         plan = self._plan
         if plan is not None:
             self._retire(plan)
+        self._fold()
+
+    def _fold(self) -> None:
+        """Statistics of the served edges of the retired plans, per edge: every handled edge
+        is one run; solo runs have latency 12 and overhead 12 + 10, so only the clustered
+        edges (few) are looked at one by one."""
+        items = self._retired
+        if not items:
+            return
+        self._retired = []
+        lines_l: list[I64] = []
+        cost_l: list[I64] = []
+        cl_l: list[tuple[Any, ...]] = []
+        starts: list[int] = []
+        stops: list[int] = []
+        eo = 0
+        for plan, ranges in items:
+            for a, b, _ia, _ib in ranges:
+                starts.append(eo + a)
+                stops.append(eo + b)
+            lines_l.append(plan.lines)
+            cost_l.append(plan.guess)
+            sched = plan.sched
+            if sched.lost is not None:
+                c = sched.clustered_edges
+                cl_l.append(
+                    (
+                        c + eo,
+                        sched.lost[c],
+                        sched.start[c] - plan.r[c],
+                        sched.ovh_in[c] + sched.ovh_out[c],
+                    )
+                )
+            eo += plan.r.size
+        lines = np.concatenate(lines_l)
+        served = _mask(np.asarray(starts, np.int64), np.asarray(stops, np.int64), eo)
+        ls = lines[served]
+        count = np.bincount(ls, minlength=16)  # requests (lost ones taken off below)
+        body = np.bincount(ls, weights=np.concatenate(cost_l)[served], minlength=16)
+        lat_sum = count * ENTRY_CYCLES
+        ovh_sum = count * _SOLO
+        lo = np.where(count > 0, ENTRY_CYCLES, NEVER)
+        hi = np.where(count > 0, ENTRY_CYCLES, -1)
+        n_lost = None
+        if cl_l:
+            c = np.concatenate([x[0] for x in cl_l])
+            keep = served[c]
+            c = c[keep]
+            lost = np.concatenate([x[1] for x in cl_l])[keep]
+            lc = lines[c]
+            if lost.any():
+                n_lost = np.bincount(lc[lost], minlength=16)
+                count -= n_lost
+                body -= np.bincount(lc[lost], weights=np.concatenate(cost_l)[c[lost]], minlength=16)
+            run = ~lost
+            lc = lc[run]
+            lat = np.concatenate([x[2] for x in cl_l])[keep][run]
+            ovh = np.concatenate([x[3] for x in cl_l])[keep][run]
+            n_cl = np.bincount(lc, minlength=16)
+            solo = count - n_cl  # handled runs outside clusters: latency 12, overhead 22
+            lat_sum = solo * ENTRY_CYCLES + np.bincount(lc, weights=lat, minlength=16)
+            ovh_sum = solo * _SOLO + np.bincount(lc, weights=ovh, minlength=16)
+            lo = np.where(solo > 0, ENTRY_CYCLES, NEVER)
+            hi = np.where(solo > 0, ENTRY_CYCLES, -1)
+            np.minimum.at(lo, lc, lat)
+            np.maximum.at(hi, lc, lat)
+        core = self._core
+        exti = self._exti
+        line_exc = exti._line_exc
+        for line in np.flatnonzero(count).tolist():
+            core.add_batch_stats(
+                line_exc[line],
+                int(count[line]),
+                int(lat_sum[line]),
+                int(lo[line]),
+                int(hi[line]),
+                int(body[line]),
+                int(ovh_sum[line]),
+            )
+            exti._requests[line] += int(count[line])
+        if n_lost is not None:
+            for line in np.flatnonzero(n_lost).tolist():
+                exti._lost_edges[line] += int(n_lost[line])
 
     def _trace(
         self,
@@ -687,7 +717,7 @@ class _Plan:
             self.inv_cost = guess[inv_edge]
         self.inv_idr: I64 = self.inv_start
         self.limit_p = pe.size  # periods from this index on are not served
-        self.ranges: list[tuple[int, int]] = []
+        self.ranges: list[tuple[int, int, int, int]] = []  # served (edges a..b, runs ia..ib)
         self.spec_ok = False
         self.spec_base = 0  # invocation index the speculation started at
         self.served = 0  # invocations served (absolute index)
@@ -699,7 +729,7 @@ class _Schedule:
     first. ``lost``, ``ovh_in`` and ``ovh_out`` are None when every request was solo (latency
     12, overhead 12 + 10, no edge lost)."""
 
-    __slots__ = ("clustered", "lost", "ovh_in", "ovh_out", "period_end", "start")
+    __slots__ = ("clustered", "clustered_edges", "lost", "ovh_in", "ovh_out", "period_end", "start")
 
     def __init__(self, start: I64) -> None:
         self.start = start
@@ -708,6 +738,8 @@ class _Schedule:
         self.ovh_out: I64 = start
         self.period_end = start  # cycle each request's busy period ends (CPU asleep again)
         self.clustered = False
+        #: Requests in clusters (the only ones whose latency, overhead or loss is not solo).
+        self.clustered_edges: I64 = np.zeros(0, np.int64)
 
 
 def _schedule(r: I64, exc: I64, cost: I64) -> _Schedule:
@@ -744,6 +776,7 @@ def _schedule(r: I64, exc: I64, cost: I64) -> _Schedule:
     third[has3] = r[k3[has3]]
     pair = (r2 > r1) & (third >= f)
     period_end = busy_end
+    replayed: list[I64] = []
     covered = np.zeros(n, bool)
     covered[head[pair]] = True
     covered[k2[pair]] = True
@@ -766,6 +799,7 @@ def _schedule(r: I64, exc: I64, cost: I64) -> _Schedule:
                 continue
             j, end = _cluster(k, r_l, exc_l, cost_l, s)
             period_end[k:j] = end
+            replayed.append(np.arange(k, j, dtype=np.int64))
             free = j
         pair = np.zeros(head.size, bool)
         pair[np.searchsorted(head, valid)] = True
@@ -782,6 +816,9 @@ def _schedule(r: I64, exc: I64, cost: I64) -> _Schedule:
     s.ovh_in[pk] = TAIL_CHAIN_CYCLES
     ch = chained[pair][run2]
     s.ovh_out[ph] = np.where(ch, 0, r2[pair][run2] - b1[pair][run2])
+    cl = np.concatenate((head[pair], k2[pair], *replayed))
+    cl.sort()
+    s.clustered_edges = cl
     return s
 
 

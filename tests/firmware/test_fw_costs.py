@@ -27,6 +27,7 @@ PRIMITIVES = {
     _intmath.mul32x64.__code__: "mul32x64",
     _intmath.mac32x64.__code__: "mac32x64",
     _trig.sin_cos_q62.__code__: "sin_cos",
+    _trig.sin_cos_q62_reference.__code__: "sin_cos",
 }
 
 
@@ -55,7 +56,11 @@ def test_step_operation_counts_match_the_declaration(method: int, point: int) ->
     core = FixedOdometry(cfg)
     core.step(10, 20)
     core.add_gyro_word(int.from_bytes(struct.pack(">f", 1e-3), "big"))
-    counts = _count_direct_calls(_odometry.FixedOdometry.step, lambda: core.step(30, -5))
+    # The operations are counted in the helper form the C port follows; ``step`` (the same
+    # operations written out) equals it bit for bit (test_fw_odometry_fast.py).
+    counts = _count_direct_calls(
+        _odometry.FixedOdometry.step_reference, lambda: core.step_reference(30, -5)
+    )
     ops = costs.step_ops(method, bool(point))
     assert counts == Counter({k: v for k, v in vars(ops).items() if v}), (
         f"method {method}, point {point}"
@@ -64,7 +69,10 @@ def test_step_operation_counts_match_the_declaration(method: int, point: int) ->
 
 
 def test_sin_cos_operation_counts() -> None:
-    counts = _count_direct_calls(_trig.sin_cos_q62, lambda: sin_cos_q62(123456789 << 30))
+    counts = _count_direct_calls(
+        _trig.sin_cos_q62_reference, lambda: _trig.sin_cos_q62_reference(123456789 << 30)
+    )
+    assert sin_cos_q62(123456789 << 30) == _trig.sin_cos_q62_reference(123456789 << 30)
     assert counts == Counter({"mul64": 7, "mac64": 2})
     assert costs.SIN_COS.cycles == 7 * costs.MUL64.cycles + 2 * costs.MAC64.cycles + 31
 
