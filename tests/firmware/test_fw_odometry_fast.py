@@ -84,7 +84,7 @@ def _drive(seed: int) -> int:
             pose = [int(v) for v in rng.integers(-(1 << 31), 1 << 31, 3)]
             fast.set_pose(*pose)
             ref.set_pose(*pose)
-        outcome = []
+        outcome: list[int | str] = []
         for step in (fast.step, ref.step_reference):
             try:
                 outcome.append(step(cx, cy))
