@@ -50,7 +50,7 @@ def test_device_time_maps_to_host_time(session: HostSession) -> None:
     assert est is not None, "no clock mapping after 5 s of poses"
     t0, t1 = poses[0].t_device_s, poses[-1].t_device_s
     samples = [s for s in truth.samples() if t0 <= s.t_s <= t1]
-    sb.check(len(samples) > 100 * SPAN_S, f"only {len(samples)} truth samples")
+    sb.check(len(samples) >= 100 * SPAN_S, f"{len(samples)} truth samples in {SPAN_S} s at 100 Hz")
 
     # Offset: the truth of T arrives when the mapping says T happened, at the envelope.
     arrival = [s.t_host_s - est.to_host_s(s.t_s) for s in samples]

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 from firmware_model.bench.faults import FaultSpec, FaultyLink
 from firmware_model.bench.ports import PtyPort, SlcanPort, TcpPort, VirtualCanPort
 from firmware_model.bench.side import DriveChannel, DriveCommand, TruthChannel
@@ -339,20 +341,24 @@ class BenchServer:
     def _publish_truth(self, truth: Any) -> None:
         rig = self.rig
         if len(truth) and truth.cycle[-1] >= self._next_truth:
-            k = len(truth) - 1
-            self._next_truth = int(truth.cycle[k]) + self._truth_period
-            self.truth.publish(
-                {
-                    "type": "truth",
-                    "t_s": int(truth.cycle[k]) / rig.clock_hz,
-                    "cycle": int(truth.cycle[k]),
-                    "x_m": float(truth.x_c_m[k]),
-                    "y_m": float(truth.y_c_m[k]),
-                    "heading_rad": float(truth.heading_rad[k]),
-                    "odometer_x_m": float(truth.x_r_m[k]),
-                    "odometer_y_m": float(truth.y_r_m[k]),
-                }
-            )
+            # One line per truth period, on its grid: the first sample at or after each grid
+            # point this window crossed (a window may cross several, or none).
+            period = self._truth_period
+            grid = np.arange(self._next_truth, int(truth.cycle[-1]) + 1, period)
+            self._next_truth = int(grid[-1]) + period
+            for k in np.unique(np.searchsorted(truth.cycle, grid)).tolist():
+                self.truth.publish(
+                    {
+                        "type": "truth",
+                        "t_s": int(truth.cycle[k]) / rig.clock_hz,
+                        "cycle": int(truth.cycle[k]),
+                        "x_m": float(truth.x_c_m[k]),
+                        "y_m": float(truth.y_c_m[k]),
+                        "heading_rad": float(truth.heading_rad[k]),
+                        "odometer_x_m": float(truth.x_r_m[k]),
+                        "odometer_y_m": float(truth.y_r_m[k]),
+                    }
+                )
         if rig.now >= self._next_board:
             self._next_board = rig.now + rig.clock_hz
             self.truth.publish({"type": "board", "t_s": rig.time_s, **self._counters()})

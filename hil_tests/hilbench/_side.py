@@ -102,12 +102,14 @@ class TruthSample:
 
     Attributes:
         t_s: simulated time (the board's device time, s).
+        cycle: the same time in rig cycles.
         x_m, y_m: robot centre in the world's field frame, m.
         heading_rad: heading, rad, unwrapped.
         t_host_s: host time the line arrived, ``time.monotonic()`` s.
     """
 
     t_s: float
+    cycle: int
     x_m: float
     y_m: float
     heading_rad: float
@@ -154,6 +156,7 @@ class TruthMonitor:
                         self._samples.append(
                             TruthSample(
                                 float(obj["t_s"]),
+                                int(obj["cycle"]),
                                 float(obj["x_m"]),
                                 float(obj["y_m"]),
                                 float(obj["heading_rad"]),
@@ -169,8 +172,15 @@ class TruthMonitor:
             self._changed.notify_all()
 
     def samples(self) -> list[TruthSample]:
-        """Every truth sample so far, in order."""
+        """Every truth sample so far, in order.
+
+        Raises:
+            SideChannelError: the board disconnected this client (it stopped reading in time):
+                the samples would have a hole.
+        """
         with self._lock:
+            if self.closed_by_board:
+                raise SideChannelError("truth channel: the board closed the connection")
             return list(self._samples)
 
     def boards(self) -> list[dict[str, Any]]:
