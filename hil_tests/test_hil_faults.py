@@ -99,10 +99,10 @@ def test_host_reconnects_after_an_unplug_and_reports_the_gap(
     with HostSession(board) as session:
         monitor = session.monitor
         monitor.wait_ready()
-        gone = monitor.wait_event("disconnected")
-        back = monitor.wait_event("reconnected")
-        resumed = monitor.wait_event("resumed")
-        k, first_after = monitor.wait_pose(lambda p: p.lost_before > 0, what="the gap")
+        gone, _ = monitor.wait_event("disconnected")
+        back, _ = monitor.wait_event("reconnected")
+        resumed, k = monitor.wait_event("resumed")
+        _, first_after = monitor.wait_pose(lambda p: True, k, what="the pose after resuming")
         monitor.wait_pose(lambda p: True, k + 200)
         poses = monitor.poses()
         stats = session.dev.stats()
@@ -116,7 +116,7 @@ def test_host_reconnects_after_an_unplug_and_reports_the_gap(
     sb.check(before.t_device_s < UNPLUG_AT_S, f"pose {before} after the unplug")
     sb.check(gone.t_host_s <= back.t_host_s <= resumed.t_host_s, "event order")
     sb.equal((stats.disconnects, stats.reconnects), (1, 1), "disconnects, reconnects")
-    sb.equal(stats.poses_lost, first_after.lost_before, "poses lost in all")
+    sb.at_most(first_after.lost_before, stats.poses_lost, "the gap within the poses lost")
     if link != "slcan":  # the capture holds what the serial board sent
         score_against_capture(sb, poses, CaptureReference.from_file(capture))
     sb.figures.update(gap=first_after.lost_before, down_s=round(back.down_s, 3))

@@ -38,7 +38,8 @@ class BoardSpec:
     Attributes:
         profile, scenario, seed, calibration: the world and the factory calibration.
         settings: factory configuration overrides (``--set NAME=VALUE``).
-        truth_rate_hz: truth lines per simulated second.
+        truth_rate_hz: truth lines per simulated second (serve's default: the tests
+            interpolate between them, far within any bound at the speeds they drive).
         speed: wall-clock pacing factor (ignored when ``free_run``).
         free_run: run as fast as possible with back-pressure.
         faults: ``--faults`` text.
@@ -52,7 +53,7 @@ class BoardSpec:
     seed: int = 1
     calibration: str = "true"
     settings: tuple[tuple[str, str], ...] = (("bias_time_ms", "200"),)
-    truth_rate_hz: float = 1000.0
+    truth_rate_hz: float = 100.0
     speed: float = 1.0
     free_run: bool = False
     faults: str = ""

@@ -41,6 +41,7 @@ class PoseMonitor:
         self._cond = threading.Condition()
         self._poses: list[host.Pose] = []
         self._events: list[host.LinkEvent] = []
+        self._event_at: list[int] = []  # poses delivered before each event
         self._chunks: list[Any] = []
         self._tap = tap
         dev.add_event_callback(self._on_event)
@@ -56,6 +57,7 @@ class PoseMonitor:
     def _on_event(self, event: host.LinkEvent) -> None:
         with self._cond:
             self._events.append(event)
+            self._event_at.append(len(self._poses))
             self._cond.notify_all()
 
     def _on_chunk(self, chunk: Any) -> None:
@@ -152,14 +154,16 @@ class PoseMonitor:
 
     def wait_event(
         self, kind: str, since: int = 0, timeout_s: float = WAIT_TIMEOUT_S
-    ) -> host.LinkEvent:
-        """The first link event of ``kind`` at index ``since`` or later (waits for it)."""
+    ) -> tuple[host.LinkEvent, int]:
+        """The first link event of ``kind`` at event index ``since`` or later (waits for it),
+        with the index of the first pose delivered after it (callbacks run in the reader
+        thread, in stream order, so this is exact)."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
-                for event in self._events[since:]:
+                for event, at in zip(self._events[since:], self._event_at[since:], strict=True):
                     if event.kind == kind:
-                        return event
+                        return event, at
                 left = deadline - time.monotonic()
                 if left <= 0:
                     kinds = [e.kind for e in self._events]
