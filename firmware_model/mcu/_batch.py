@@ -206,31 +206,46 @@ class ExtiBatchPath:
         else:
             return False
         heap = core._heap
-        version = core.version
-        rebuilds = exti.rebuilds
+        key = (core.version, exti.rebuilds)
         th = heap_next
         progress = False
+        min_edges = self.min_edges
         while True:
-            plan = self._plan_for(exti._tptr, ok, obj)
-            if plan is None:
-                return progress
-            k = exti._tptr - plan.base
-            p = int(plan.ps.searchsorted(k))
-            limit = min(th, until, plan.cap)
+            ptr = exti._tptr
+            plan = self._plan
+            if not (
+                plan is not None
+                and plan.key == key
+                and ptr - plan.base == plan.cur_k
+                and plan.cur_p < plan.limit_p
+                and (not plan.prefix or (plan.spec_ok and not self._verify))
+            ):
+                plan = self._plan_for(ptr, ok, obj)
+                if plan is None:
+                    return progress
+            p = plan.cur_p
+            k = plan.cur_k
+            limit = th if th < until else until
+            if plan.cap < limit:
+                limit = plan.cap
             pb = int(plan.pe.searchsorted(limit))  # periods that end before the limit
             if frame is not None:
                 # ... and start before the body's checkpoint, pushed back by the periods.
-                stop = core._cpu_next - int(plan.cumdur[p])
-                pb = min(pb, int(plan.f.searchsorted(stop)))
-            pb = min(pb, plan.limit_p)
-            if pb > p and int(plan.ps[pb]) - k >= self.min_edges:
-                if not self._serve(plan, p, pb, obj, frame):
-                    if self._fails > self.max_rounds:
-                        self.fallbacks += 1
-                        self._fails = 0
-                        return progress
-                    continue  # re-planned with the costs the batch form returned
-                progress = True
+                pc = int(plan.f.searchsorted(core._cpu_next - plan.cur_cd))
+                if pc < pb:
+                    pb = pc
+            if pb > plan.limit_p:
+                pb = plan.limit_p
+            if pb > p:
+                b = int(plan.ps[pb])
+                if b - k >= min_edges:
+                    if not self._serve(plan, pb, b, obj, frame):
+                        if self._fails > self.max_rounds:
+                            self.fallbacks += 1
+                            self._fails = 0
+                            return progress
+                        continue  # re-planned with the costs the batch form returned
+                    progress = True
             # Run the next heap event in place if it comes before the next edge.
             if th >= until:
                 return progress
@@ -250,15 +265,15 @@ class ExtiBatchPath:
                 core._evaluate(th)
                 if core._phase != phase:
                     return True
-            if core.version != version or exti.rebuilds != rebuilds or exti._pr:
+            if (core.version, exti.rebuilds) != key or exti._pr:
                 return True
             th = heap[0][0] if heap else NEVER
 
-    def _serve(self, plan: _Plan, p: int, pb: int, obj: Any, frame: _Frame | None) -> bool:
-        """Serve periods ``p .. pb-1`` of ``plan``; False if the batch form disagreed."""
-        a = int(plan.ps[p])
-        b = int(plan.ps[pb])
-        ia = int(plan.inv_before[p])
+    def _serve(self, plan: _Plan, pb: int, b: int, obj: Any, frame: _Frame | None) -> bool:
+        """Serve periods ``cur_p .. pb-1`` of ``plan`` (edges up to ``b``); False if the
+        batch form disagreed with the plan's costs."""
+        a = plan.cur_k
+        ia = plan.cur_ia
         ib = int(plan.inv_before[pb])
         if plan.prefix:
             plan.served = ib  # applied to the batch object before other code runs (_sync)
@@ -283,23 +298,9 @@ class ExtiBatchPath:
                 self._fails += 1
                 return False
         self._fails = 0
-        self._commit(plan, p, pb, a, b, ia, ib, frame)
-        return True
-
-    def _commit(
-        self,
-        plan: _Plan,
-        p: int,
-        pb: int,
-        a: int,
-        b: int,
-        ia: int,
-        ib: int,
-        frame: _Frame | None,
-    ) -> None:
-        """Account for periods ``p .. pb-1`` (edges ``a .. b-1``, runs ``ia .. ib-1``)."""
         core = self._core
         exti = self._exti
+        p = plan.cur_p
         ranges = plan.ranges
         if ranges and ranges[-1][1] == a:
             ranges[-1] = (ranges[-1][0], b, ranges[-1][2], ib)
@@ -309,7 +310,8 @@ class ExtiBatchPath:
         core.events += n
         self.edges += n
         self.windows += 1
-        dur = int(plan.cumdur[pb]) - int(plan.cumdur[p])
+        cd = int(plan.cumdur[pb])
+        dur = cd - plan.cur_cd
         if core.trace is not None:
             self._trace(plan, p, pb, a, b, ia, ib, frame)
         if frame is None:
@@ -319,10 +321,12 @@ class ExtiBatchPath:
             frame.progress += end - frame.resumed_at - dur
             frame.resumed_at = end
             core._cpu_next += dur
+        plan.cur_p, plan.cur_k, plan.cur_ia, plan.cur_cd = pb, b, ib, cd
         ptr = plan.base + b
         exti._tptr = ptr
-        tl = exti._tcyc_l
-        exti.next_cycle = tl[ptr] if ptr < len(tl) else NEVER
+        tc = exti._tcyc
+        exti.next_cycle = int(tc[ptr]) if ptr < tc.size else NEVER
+        return True
 
     def _sync(self, _t: int) -> None:
         """Lazy hook (before every handler start and deferred write, after every run):
@@ -351,9 +355,10 @@ class ExtiBatchPath:
             if 0 <= k < plan.r.size:
                 p = int(plan.ps.searchsorted(k))
                 if int(plan.ps[p]) == k and p < plan.limit_p:
+                    plan.seek(p)
                     if not plan.prefix:
                         return plan
-                    ia = int(plan.inv_before[p])
+                    ia = plan.cur_ia
                     if self._verify and plan.spec_ok:
                         # Handler code ran since the batch object was last advanced: it may
                         # have changed it, or served edges the scalar way.
@@ -634,6 +639,10 @@ class _Plan:
         "base",
         "cap",
         "cumdur",
+        "cur_cd",
+        "cur_ia",
+        "cur_k",
+        "cur_p",
         "exc",
         "f",
         "guess",
@@ -683,38 +692,44 @@ class _Plan:
         self.sched = sched
         n = r.size
         pend = sched.period_end
-        if sched.lost is None and not sched.clustered:
-            ps = np.arange(n, dtype=np.int64)
+        lost = sched.lost
+        if lost is None:
+            ps = np.arange(n + 1, dtype=np.int64)
         else:
-            is_start = np.empty(n, bool)
-            is_start[0] = True
-            np.greater_equal(r[1:], pend[:-1], out=is_start[1:])
-            ps = np.flatnonzero(is_start)
-        pr = r[ps]
-        pe = pend[ps]
-        cumdur = np.zeros(ps.size + 1, np.int64)
+            is_start = np.empty(n + 1, bool)
+            is_start[0] = is_start[n] = True
+            np.greater_equal(r[1:], pend[:-1], out=is_start[1:n])
+            ps = np.flatnonzero(is_start)  # with the sentinel n
+        first = ps[:-1]
+        pr = r[first]
+        pe = pend[first]
+        cumdur = np.zeros(first.size + 1, np.int64)
         np.cumsum(pe - pr, out=cumdur[1:])
-        self.ps = np.append(ps, n)
+        self.ps = ps
         self.pe = pe
         self.cumdur = cumdur
         self.f = pr - cumdur[:-1]
-        lost = sched.lost
         if lost is None:
-            self.inv_edge = np.arange(n, dtype=np.int64)
-            self.inv_before = self.ps
+            self.inv_edge = ps[:-1]
+            self.inv_before = ps
             self.inv_start = sched.start
             self.inv_irq = exc - 16
             self.inv_cost = guess
         else:
-            handled = np.flatnonzero(~lost)
-            inv_edge = handled[np.argsort(sched.start[handled], kind="stable")]
-            cum = np.zeros(n + 1, np.int64)
-            np.cumsum(~lost, out=cum[1:])
-            self.inv_edge = inv_edge
-            self.inv_before = cum[self.ps]
-            self.inv_start = sched.start[inv_edge]
-            self.inv_irq = exc[inv_edge] - 16
-            self.inv_cost = guess[inv_edge]
+            gone = np.flatnonzero(lost)
+            handled = np.arange(n, dtype=np.int64)
+            if gone.size:
+                handled = np.delete(handled, gone)
+            start = sched.start[handled]
+            if (start[1:] < start[:-1]).any():  # a tail-chain by exception number
+                order = np.argsort(start, kind="stable")
+                handled = handled[order]
+                start = start[order]
+            self.inv_edge = handled
+            self.inv_before = ps - gone.searchsorted(ps)
+            self.inv_start = start
+            self.inv_irq = exc[handled] - 16
+            self.inv_cost = guess[handled]
         self.inv_idr: I64 = self.inv_start
         self.limit_p = pe.size  # periods from this index on are not served
         self.ranges: list[tuple[int, int, int, int]] = []  # served (edges a..b, runs ia..ib)
@@ -722,6 +737,18 @@ class _Plan:
         self.spec_base = 0  # invocation index the speculation started at
         self.served = 0  # invocations served (absolute index)
         self.applied = 0  # invocations applied to the batch object
+        # Where the next pass starts: period, its first edge, runs and durations before it.
+        self.cur_p = 0
+        self.cur_k = 0
+        self.cur_ia = 0
+        self.cur_cd = 0
+
+    def seek(self, p: int) -> None:
+        """Make period ``p`` the next one to serve."""
+        self.cur_p = p
+        self.cur_k = int(self.ps[p])
+        self.cur_ia = int(self.inv_before[p])
+        self.cur_cd = int(self.cumdur[p])
 
 
 class _Schedule:

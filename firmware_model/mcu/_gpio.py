@@ -190,8 +190,6 @@ class Exti:
             self._exc_lines[exc] = self._exc_lines.get(exc, 0) | (1 << n)
         self._tcyc: NDArray[np.int64] = np.zeros(0, np.int64)
         self._tline: NDArray[np.int64] = np.zeros(0, np.int64)
-        self._tcyc_l: list[int] = []
-        self._tline_l: list[int] = []
         self._tptr = 0
         self.next_cycle = NEVER
         self._lost_edges = [0] * N_PINS
@@ -297,8 +295,6 @@ class Exti:
         if not self._imr:  # no line unmasked (e.g. encoders counted by timers): no events
             self._tcyc = np.zeros(0, np.int64)
             self._tline = np.zeros(0, np.int64)
-            self._tcyc_l = []
-            self._tline_l = []
             self._tptr = 0
             self.next_cycle = NEVER
             return
@@ -307,19 +303,17 @@ class Exti:
         trig = k0 + np.flatnonzero((sel >> g._line[k0:]) & 1)
         self._tcyc = g._cyc[trig]
         self._tline = g._line[trig].astype(np.int64)
-        self._tcyc_l = self._tcyc.tolist()
-        self._tline_l = self._tline.tolist()
         self._tptr = 0
-        self.next_cycle = self._tcyc_l[0] if self._tcyc_l else NEVER
+        self.next_cycle = int(self._tcyc[0]) if self._tcyc.size else NEVER
 
     def fire(self, cycle: int) -> None:
         """Process the trigger edges at ``cycle`` (run loop)."""
         core = self._core
-        tcyc = self._tcyc_l
-        n = len(tcyc)
+        tcyc = self._tcyc
+        n = tcyc.size
         ptr = self._tptr
         while ptr < n and tcyc[ptr] == cycle:
-            line = self._tline_l[ptr]
+            line = int(self._tline[ptr])
             ptr += 1
             bit = 1 << line
             if self._pr & bit:
@@ -332,7 +326,7 @@ class Exti:
                 core.set_level(self._line_exc[line], True, cycle)
         core.events += ptr - self._tptr
         self._tptr = ptr
-        self.next_cycle = tcyc[ptr] if ptr < n else NEVER
+        self.next_cycle = int(tcyc[ptr]) if ptr < n else NEVER
 
     def batch(self, heap_next: int, until: int) -> bool:
         """Run the batched fast path from the next trigger edge (the next heap event is at

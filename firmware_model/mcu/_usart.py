@@ -232,7 +232,9 @@ class Usart:
             raise ScheduleError("cycles, values and errors must be 1-D arrays of one length")
         if cyc.size == 0:
             return
-        if np.any((val < 0) | (val > 255)) or np.any((err < 0) | (err > 3)):
+        if (val.dtype != np.uint8 and np.any((val < 0) | (val > 255))) or (
+            errors is not None and np.any((err < 0) | (err > 3))
+        ):
             raise ScheduleError("values must be bytes and errors 0..3")
         first = int(cyc[0])
         if first < self._core.now or first <= self._rx_last:
