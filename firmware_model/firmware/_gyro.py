@@ -317,7 +317,14 @@ class GyroReceiver:
             return self._refuse(FrameFault.STUCK)
         self._advance_seq(seq)
         # An exponent of all ones (NaN/Inf) in any of the six float words (bytes 4..27).
-        if any((raw[k] & 0x7F) == 0x7F and raw[k + 1] & 0x80 for k in range(4, 28, 4)):
+        if (
+            (raw[4] & 0x7F == 0x7F and raw[5] & 0x80)
+            or (raw[8] & 0x7F == 0x7F and raw[9] & 0x80)
+            or (raw[12] & 0x7F == 0x7F and raw[13] & 0x80)
+            or (raw[16] & 0x7F == 0x7F and raw[17] & 0x80)
+            or (raw[20] & 0x7F == 0x7F and raw[21] & 0x80)
+            or (raw[24] & 0x7F == 0x7F and raw[25] & 0x80)
+        ):
             return self._refuse(FrameFault.VALUE)
         self.status_fault = not status & self._yaw_bit
         if self.status_fault:

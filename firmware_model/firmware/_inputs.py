@@ -77,10 +77,35 @@ class ExtiEncoders:
     def __init__(self, mcu: Mcu) -> None:
         self._mcu = mcu
         idr = mcu.gpio.idr
-        self.decoders = (QuadratureDecoder(ab_of(idr, 0)), QuadratureDecoder(ab_of(idr, 1)))
+        self._decs = (QuadratureDecoder(ab_of(idr, 0)), QuadratureDecoder(ab_of(idr, 1)))
         self._spec: list[tuple[Any, ...]] = []
         self._at = 0
         self._last: tuple[int, ...] = ()
+        self._pending: int | None = None  # runs of the speculation advanced to, not yet set
+
+    @property
+    def decoders(self) -> tuple[QuadratureDecoder, QuadratureDecoder]:
+        """The X and Y decoders (up to date with every edge the MCU has served)."""
+        if self._pending is not None:
+            self._materialise()
+        return self._decs
+
+    def _materialise(self) -> None:
+        runs = self._pending
+        assert runs is not None
+        self._pending = None
+        dx, dy = self._decs
+        (
+            dx.state,
+            dx.count,
+            dx.illegal,
+            dx.still,
+            dy.state,
+            dy.count,
+            dy.illegal,
+            dy.still,
+        ) = fields = self._prefix(runs)
+        self._last = fields
 
     def install(self) -> None:
         """Unmask lines 0..3 on both edges and register the handlers (with the batch form)."""
@@ -109,6 +134,8 @@ class ExtiEncoders:
         def on_edge() -> int:
             exti.pr = bit
             v = gpio.idr >> shift
+            if self._pending is not None:
+                self._materialise()
             return 6 + dec.edge((v & 1) << 1 | (v >> 1) & 1)
 
         return on_edge
@@ -178,23 +205,16 @@ class ExtiEncoders:
         return tuple(out)
 
     def advance(self, runs: int) -> None:
-        """Set both decoders to their state after the first ``runs`` speculated runs."""
-        dx, dy = self.decoders
-        (
-            dx.state,
-            dx.count,
-            dx.illegal,
-            dx.still,
-            dy.state,
-            dy.count,
-            dy.illegal,
-            dy.still,
-        ) = fields = self._prefix(runs)
+        """Set both decoders to their state after the first ``runs`` speculated runs (done
+        when they are next read: every access goes through :attr:`decoders`, the handlers
+        and :meth:`counts` included)."""
+        self._pending = runs
         self._at = runs
-        self._last = fields
 
     def intact(self, runs: int) -> bool:
         """Whether the decoders are as after the first ``runs`` speculated runs."""
+        if self._pending is not None and runs == self._pending:
+            return True  # nothing has read, let alone changed, them since the advance
         now = self._fields()
         if runs == self._at:
             return now == self._last

@@ -28,6 +28,7 @@ cycles.
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections.abc import Callable
 
 import numpy as np
@@ -90,6 +91,7 @@ class Usart:
         self._rx_val: NDArray[np.uint8] = np.zeros(0, np.uint8)
         self._rx_err: NDArray[np.uint8] = np.zeros(0, np.uint8)
         self._rx_cyc_l: list[int] = []
+        self._rx_any_err = False  # some buffered byte carries an error flag
         self._rx_ptr = 0
         self._rx_last = -1
         self._rx_gen = 0
@@ -251,6 +253,7 @@ class Usart:
                 "character time ahead"
             )
         keep = self._rx_ptr
+        self._rx_any_err = self._rx_any_err or (errors is not None and bool(err.any()))
         self._rx_cyc = np.concatenate((self._rx_cyc[keep:], cyc))
         self._rx_val = np.concatenate((self._rx_val[keep:], val.astype(np.uint8)))
         self._rx_err = np.concatenate((self._rx_err[keep:], err.astype(np.uint8)))
@@ -343,14 +346,14 @@ class Usart:
         half = size - size // 2
         stop_at = half if dma.pos < half else size
         room = stop_at - dma.pos
-        end = min(ptr + room, int(np.searchsorted(self._rx_cyc, until, "left")))
+        end = min(ptr + room, bisect_left(self._rx_cyc_l, until, ptr))
         count = end - ptr
         vals = self._rx_val[ptr:end].tobytes()
         dma.memory[dma.pos : dma.pos + count] = vals
         dma.pos += count
         self.rx_bytes += count
         errs = self._rx_err[ptr:end]
-        if errs.any():
+        if self._rx_any_err and errs.any():
             n_fe = int(np.count_nonzero(errs & RX_FRAMING_ERROR))
             n_nf = int(np.count_nonzero(errs & RX_NOISE))
             self.framing_errors += n_fe
