@@ -42,6 +42,10 @@ def test_device_time_maps_to_host_time(session: HostSession) -> None:
     dev, monitor, truth = session.dev, session.monitor, session.truth
     sb = Scoreboard(f"clock on {session.board.link}")
     monitor.wait_ready()
+    # Every other step is plenty for the mapping, and halves the host's load: python-can's
+    # slcan client reads its port a byte at a time, and a host that falls behind its stream
+    # sees delays, not the clock.
+    dev.set_stream(2, ["pose"])
     behind_before = max((b["behind"] for b in truth.boards()), default=0)
     poses = monitor.wait_span(SPAN_S, since=monitor.count)
     for _ in range(3):

@@ -31,25 +31,35 @@ def _tum(path: Path) -> list[list[float]]:
     return rows
 
 
-def test_demo_runs_the_papers_line_end_to_end(tmp_path: Path) -> None:
-    out = tmp_path / "demo"
+def _demo(out: Path, *args: str) -> str:
+    """Run ``opws demo --out OUT ARGS`` as a user would; its stdout (exit 0 asserted)."""
     done = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "demo", "--out", str(out)],
+        [sys.executable, "-m", "tools.cli", "demo", "--out", str(out), *args],
         cwd=REPO,
         capture_output=True,
         text=True,
         timeout=300,
     )
-    text = done.stdout
-    assert done.returncode == 0, f"{text}\n{done.stderr}"
+    assert done.returncode == 0, f"{done.stdout}\n{done.stderr}"
     assert "Traceback" not in done.stderr, done.stderr
+    return done.stdout
+
+
+def _error(text: str) -> tuple[float, float]:
+    """The printed final error: (mm, % of the path)."""
+    error = re.search(rf"error\s+{NUMBER} mm = {NUMBER} % of the (\d+) mm path", text)
+    assert error is not None, text
+    assert int(error[3]) == round(PATH_MM)
+    return float(error[1]), float(error[2])
+
+
+def test_demo_runs_the_papers_line_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    text = _demo(out)
     assert "moving" in text and "reached the end of the line" in text, text
 
     # The printed error, within the paper's calibrated bound (0.3 % of the path, Table 4).
-    error = re.search(rf"error\s+{NUMBER} mm = {NUMBER} % of the (\d+) mm path", text)
-    assert error is not None, text
-    error_mm, error_pct, path_mm = float(error[1]), float(error[2]), int(error[3])
-    assert path_mm == round(PATH_MM)
+    error_mm, error_pct = _error(text)
     assert math.isclose(error_pct, 100 * error_mm / PATH_MM, abs_tol=0.001)
     bound = PROFILE_BOUNDS["paper"]
     assert error_mm <= 1000 * bound.position_bound_m(PATH_MM / 1000), text
@@ -88,3 +98,21 @@ def test_demo_runs_the_papers_line_end_to_end(tmp_path: Path) -> None:
     board = re.search(r"board: (\S+)", text)
     assert board is not None, text
     assert not Path(board[1]).parent.exists(), f"the demo's board left {board[1]} behind"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("args", "bound_pct", "source"),
+    [
+        (("--speed-mps", "1.5"), 0.3, "Table 4, calibrated"),
+        (("--calibration", "identity"), 1.5, "Table 3, before calibration"),
+    ],
+    ids=["1.5-mps", "uncalibrated"],
+)
+def test_demo_variants_within_the_papers_errors(
+    tmp_path: Path, args: tuple[str, ...], bound_pct: float, source: str
+) -> None:
+    """The paper's other runs: the line at 1.5 m/s, and a board left at its nominal factory
+    calibration, whose error the paper gives as 1.5 % before calibration."""
+    _, error_pct = _error(_demo(tmp_path / "demo", *args))
+    assert error_pct <= bound_pct, f"{error_pct} % above {bound_pct} % ({source})"
