@@ -213,6 +213,17 @@ class ExtiBatchPath:
         while True:
             ptr = exti._tptr
             plan = self._plan
+            if (
+                plan is not None
+                and plan.key == key
+                and ptr - plan.base == plan.cur_k
+                and plan.cur_p < plan.limit_p
+                and plan.spec_ok
+                and self._verify
+                and plan.cur_ia == plan.served
+                and obj.intact(plan.served - plan.spec_base)
+            ):
+                self._verify = False  # handler code ran, but left the batch object as it was
             if not (
                 plan is not None
                 and plan.key == key
@@ -257,7 +268,8 @@ class ExtiBatchPath:
             core.now = th
             while heap and heap[0][0] == th:
                 core.events += 1
-                heapq.heappop(heap)[2](th)
+                _c, core.event_seq, fn = heapq.heappop(heap)
+                fn(th)
                 if core.halted is not None:
                     return True
             progress = True

@@ -142,6 +142,7 @@ class Core:
         self.pins: PinSource | None = None
         self.flushers: list[Callable[[], None]] = []  # fold deferred fast-path statistics
         self.halt_hooks: list[Callable[[], None]] = []  # complete deferred fast-path work
+        self.event_seq = 0  # sequence number of the heap event being processed
         self.batch_enabled = True
         self.version = 0  # bumped on every NVIC configuration change (fast-path caches)
         self.halted: str | None = None
@@ -154,6 +155,15 @@ class Core:
             raise ValueError(f"cannot schedule at cycle {cycle}: now is {self.now}")
         self._seq += 1
         heapq.heappush(self._heap, (cycle, self._seq, fn))
+
+    def next_seq(self) -> int:
+        """A sequence number for an event kept outside the heap (it orders like one)."""
+        self._seq += 1
+        return self._seq
+
+    def push(self, cycle: int, seq: int, fn: Callable[[int], None]) -> None:
+        """Put an event with a sequence number from :meth:`next_seq` into the heap."""
+        heapq.heappush(self._heap, (cycle, seq, fn))
 
     def add_lazy(self, sync: Callable[[int], None]) -> None:
         """Register ``sync(cycle)``, called before every handler start and deferred write."""
@@ -507,7 +517,8 @@ class Core:
                 pins.fire(t)
             while heap and heap[0][0] == t:
                 self.events += 1
-                heappop(heap)[2](t)
+                _c, self.event_seq, fn = heappop(heap)
+                fn(t)
                 if self.halted is not None:
                     return self.now
             if self._dirty:

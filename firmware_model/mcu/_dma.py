@@ -9,10 +9,16 @@ Transfers take no time: a byte the USART receives is in memory at the cycle its 
 completes, and a transmit request is served at the cycle TXE rises (no bus contention and no
 FIFO are modelled). The half-transfer flag rises when ``NDTR`` reaches ``N // 2``, the
 transfer-complete flag when it reaches 0 (and, in circular mode, ``NDTR`` reloads to ``N``).
+
+A transmit transfer's two flag events are heap events only while their interrupt is enabled;
+otherwise they are kept aside and applied when the stream is next looked at (``EN``, flags,
+a clear, an enable, the statistics), in the order and with the count of events they would
+have had: nothing observable differs, the kernel just does not stop for them.
 """
 
 from __future__ import annotations
 
+from bisect import insort
 from collections.abc import Callable
 
 from firmware_model.mcu._core import Core
@@ -33,7 +39,7 @@ class DmaStream:
         self._flags = 0
         self._htie = False
         self._tcie = False
-        self.enabled = False
+        self._enabled = False
         self.circular = False
         self.size = 0  # NDTR at start (N)
         # Receive side: the firmware's buffer and the count of transfers in the current pass.
@@ -44,14 +50,36 @@ class DmaStream:
         self.gen = 0  # bumped when the stream is disabled or restarted
         self.sync: Callable[[int], None] | None = None  # the owner's lazy update
         self.on_change: Callable[[], None] | None = None  # the owner re-plans its events
+        # Transmit flag events not in the heap: [cycle, seq, flag, gen] in time order.
+        self._aside: list[list[int]] = []
+        if direction == "tx":
+            core.flushers.append(self._settle)
+            core.halt_hooks.append(self._settle_at_halt)
 
     # --------------------------------------------------------------- registers
+    @property
+    def enabled(self) -> bool:
+        """SxCR.EN."""
+        if self._aside:
+            self._apply(self._core.now)
+        return self._enabled
+
+    @enabled.setter
+    def enabled(self, value: bool) -> None:
+        if self._aside:
+            self._apply(self._core.now)
+        self._enabled = value
+
     def configure_interrupts(self, *, half: bool = False, complete: bool = False) -> None:
         """SxCR.HTIE and SxCR.TCIE."""
         if self.sync is not None:
             self.sync(self._core.now)
+        if self._aside:
+            self._apply(self._core.now)
         self._htie = half
         self._tcie = complete
+        if self._aside and (half or complete):
+            self._to_heap()
         self._update_level()
         if self.on_change is not None:
             self.on_change()
@@ -59,10 +87,14 @@ class DmaStream:
     @property
     def flags(self) -> int:
         """HTIF (0x10) and TCIF (0x20) of this stream."""
+        if self._aside:
+            self._apply(self._core.now)
         return self._flags
 
     def clear_flags(self, mask: int) -> None:
         """LIFCR/HIFCR: clear the flags set in ``mask``."""
+        if self._aside:
+            self._apply(self._core.now)
         self._flags &= ~mask
         self._update_level()
 
@@ -75,6 +107,66 @@ class DmaStream:
             (self._flags & FLAG_HTIF and self._htie) or (self._flags & FLAG_TCIF and self._tcie)
         )
         self._core.set_level(self._exc, level, self._core.now if cycle is None else cycle)
+
+    # --------------------------------------------------------------- transmit events
+    def tx_events(self, half_at: int, done_at: int) -> None:
+        """The flag events of the transfer just started (generation :attr:`gen`): HTIF at
+        ``half_at``, TCIF (and EN cleared) at ``done_at``."""
+        core = self._core
+        gen = self.gen
+        for cycle, flag in ((half_at, FLAG_HTIF), (done_at, FLAG_TCIF)):
+            seq = core.next_seq()
+            if self._htie if flag == FLAG_HTIF else self._tcie:
+                core.push(cycle, seq, self._event(flag, gen))
+            else:
+                insort(self._aside, [cycle, seq, flag, gen])
+
+    def _event(self, flag: int, gen: int) -> Callable[[int], None]:
+        def event(t: int) -> None:
+            if gen == self.gen:
+                if flag == FLAG_TCIF:
+                    self._enabled = False
+                self._set_flag(flag, t)
+
+        return event
+
+    def _apply(self, before: int, seq_limit: int | None = None) -> None:
+        """Apply (and count as processed) the events kept aside of cycles before ``before``
+        (and of cycle ``before`` with a sequence number below ``seq_limit``)."""
+        aside = self._aside
+        core = self._core
+        while aside:
+            cycle, seq, flag, gen = aside[0]
+            if cycle > before or (cycle == before and (seq_limit is None or seq > seq_limit)):
+                break
+            aside.pop(0)
+            core.events += 1
+            if gen == self.gen:
+                if flag == FLAG_TCIF:
+                    self._enabled = False
+                self._flags |= flag  # its interrupt is disabled: the level stays low
+
+    def _to_heap(self) -> None:
+        """An interrupt was enabled: its pending events go to the heap in their own order."""
+        keep = []
+        for ev in self._aside:
+            cycle, seq, flag, gen = ev
+            if self._htie if flag == FLAG_HTIF else self._tcie:
+                self._core.push(cycle, seq, self._event(flag, gen))
+            else:
+                keep.append(ev)
+        self._aside = keep
+
+    def _settle(self) -> None:
+        """Count the events that have happened (the statistics are read)."""
+        if self._aside and self._core.halted is None:
+            self._apply(self._core.now)
+
+    def _settle_at_halt(self) -> None:
+        """The MCU halts in the heap event being processed: events before it happened."""
+        if self._aside:
+            core = self._core
+            self._apply(core.now, core.event_seq)
 
     # --------------------------------------------------------------- receive
     def start_rx(self, memory: bytearray, *, circular: bool = True) -> None:
@@ -91,7 +183,7 @@ class DmaStream:
         if self.sync is not None:
             self.sync(self._core.now)
         self.pos = 0
-        self.enabled = True
+        self._enabled = True
         self.gen += 1
         if self.on_change is not None:
             self.on_change()
@@ -100,7 +192,9 @@ class DmaStream:
         """SxCR.EN = 0."""
         if self.sync is not None:
             self.sync(self._core.now)
-        self.enabled = False
+        if self._aside:
+            self._apply(self._core.now)
+        self._enabled = False
         self.gen += 1
         if self.on_change is not None:
             self.on_change()
@@ -112,5 +206,5 @@ class DmaStream:
         if self.sync is not None:
             self.sync(now)
         if self.direction == "rx":
-            return self.size - self.pos if self.enabled else 0
+            return self.size - self.pos if self._enabled else 0
         return sum(1 for w in self.tx_writes if w >= now)

@@ -401,7 +401,7 @@ class Usart:
         w0 = max(start, self._dr_free)
         h0 = max(w0, self._shift_free)
         done = h0 + c * np.arange(1, n + 1, dtype=np.int64)
-        writes = [w0] + [h0 + c * (k - 1) for k in range(1, n)]
+        writes = [w0, *range(h0, h0 + c * (n - 1), c)]
         self._dr_free = h0 + c * (n - 1)
         self._shift_free = int(done[-1])
         self._tx_cyc.append(done)
@@ -428,21 +428,8 @@ class Usart:
         dma.size = len(data)
         dma.enabled = True
         dma.gen += 1
-        gen = dma.gen
         n = len(data)
-        half_at = writes[n - n // 2 - 1]
-
-        def half(t: int) -> None:
-            if gen == dma.gen:
-                dma._set_flag(FLAG_HTIF, t)
-
-        def complete(t: int) -> None:
-            if gen == dma.gen:
-                dma.enabled = False
-                dma._set_flag(FLAG_TCIF, t)
-
-        self._core.schedule(half_at, half)
-        self._core.schedule(writes[-1], complete)
+        dma.tx_events(writes[n - n // 2 - 1], writes[-1])
 
     def _tx_arm(self) -> None:
         """Plan the TXE / TC interrupt request edges that the enables make visible."""
