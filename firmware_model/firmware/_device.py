@@ -141,9 +141,19 @@ _FRAME_COST = {
 }
 _ENC_FLAGS = (int(StatusFlag.ENC_X_FAULT), int(StatusFlag.ENC_Y_FAULT))
 _GYRO_TIMEOUT = int(StatusFlag.GYRO_TIMEOUT)
+_BOOT = int(DeviceState.BOOT)
+_FAULT = int(DeviceState.FAULT)
+_BIAS = int(DeviceState.BIAS_ESTIMATION)
+_READY = int(DeviceState.READY)
 _CONFIG_DEFAULTS = int(StatusFlag.CONFIG_DEFAULTS)
 _CONFIG_UNSAVED = int(StatusFlag.CONFIG_UNSAVED)
 _TX_OVERFLOW = int(StatusFlag.TX_OVERFLOW)
+_TICK_ENTRY = int(TICK.entry)
+_TICK_EXTI = int(TICK.entry) + int(TICK.latch_exti)
+_LATCH_TIMER = int(TICK.latch_timer)
+_STREAM_BASE = int(TICK.status) + int(TICK.enc_faults) + int(TICK.room_check)
+_KICK = int(TX.kick)
+_CLEAR_LATCHED = int(TICK.clear_latched)
 _VELOCITY = int(StreamContent.VELOCITY)
 _RAW = int(StreamContent.RAW)
 
@@ -341,7 +351,16 @@ class Firmware:
 
     def status_word(self) -> int:
         """The status word as the next pose would carry it (nothing is cleared)."""
-        bits = int(self.state) | self.core.flags() | self.rx.flags()
+        core_flags = self.core.flags()
+        if self._booting:
+            state = _FAULT if self.counters.ticks >= self._boot_ticks_max else _BOOT
+        elif core_flags & _GYRO_TIMEOUT:
+            state = _FAULT
+        elif self.core.estimating:
+            state = _BIAS
+        else:
+            state = _READY
+        bits = state | core_flags | self.rx.flags()
         exti = self._exti
         if exti is not None:
             ref = self._enc_ref
@@ -394,15 +413,15 @@ class Firmware:
         mcu = self.mcu
         mcu.tim6.sr = 0
         now = self._cyccnt64()
-        cycles = int(TICK.entry)
         enc = self._encoders
         if isinstance(enc, ExtiEncoders):
             cx, cy = enc.counts()
-            cycles += int(TICK.latch_exti)
+            cycles = _TICK_EXTI
         else:
+            cycles = _TICK_ENTRY
             assert enc is not None
             c, cx, cy = enc.latch()
-            cycles += int(TICK.latch_timer) + c
+            cycles += _LATCH_TIMER + c
         t_us = (now - self.boot_cycle) // self.cycles_per_us
         prev = self._latch
         self._latch = (cx, cy, t_us)
@@ -434,7 +453,7 @@ class Firmware:
         """Schedule one pose (and its velocity / raw) for ``t_us``; cycles."""
         counters = self.counters
         status = self.status_word()
-        cycles = int(TICK.status) + int(TICK.enc_faults) + int(TICK.room_check)
+        cycles = _STREAM_BASE
         seq = self.pose_seq & MASK32
         self.pose_seq += 1
         counters.poses_scheduled += 1
@@ -483,12 +502,13 @@ class Firmware:
                     )
                 )
                 cycles += _FRAME_COST[RAW.type_id]
-            if not self.serial_tx.put(b"".join(parts), reply=False):
+            tx = self.serial_tx
+            if not tx.put(parts[0] if len(parts) == 1 else b"".join(parts), reply=False):
                 return cycles + self._dropped()
             self._tx_seq["serial"] = (fseq + 1) & 0xFF
-            self.serial_tx.counters.frames += len(parts)
-            self.mcu.cpu.at_end(self.serial_tx.kick)
-            cycles += int(TX.kick)
+            tx.counters.frames += len(parts)
+            self.mcu.cpu.at_end(tx.kick)
+            cycles += _KICK
         else:
             base = self.can_base_id
             a, b, c = can_pose_frames(seq, t32, status, pose.x_um, pose.y_um, pose.heading_ba32)
@@ -517,7 +537,7 @@ class Firmware:
             cycles += int(TICK.can_pose) + len(rest) * int(TICK.can_frame) + int(TX.kick)
         counters.poses_queued += 1
         self._clear_latched()
-        return cycles + int(TICK.clear_latched)
+        return cycles + _CLEAR_LATCHED
 
     def _dropped(self) -> int:
         self._tx_overflow = True

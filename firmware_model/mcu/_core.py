@@ -327,9 +327,14 @@ class Core:
         self._dirty = True
 
     def _resolve_deferred(self, frame: _Frame) -> None:
-        assert frame.deferred is not None
+        deferred = frame.deferred
+        assert deferred is not None
+        if len(deferred) == 1:
+            offset, seq, fn = deferred[0]
+            deferred[0] = (self._check_offset(frame, offset), seq, fn)
+            return
         frame.deferred = sorted(
-            (self._check_offset(frame, offset), seq, fn) for offset, seq, fn in frame.deferred
+            (self._check_offset(frame, offset), seq, fn) for offset, seq, fn in deferred
         )
 
     @staticmethod
