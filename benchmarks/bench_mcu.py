@@ -5,7 +5,9 @@ Scenario (the rig's full-rate case): two quadrature axes, 75 000 edges/s each wi
 window by window (1 ms and 10 ms windows) as the rig does. Configurations:
 
 - ``exti``: every edge an EXTI interrupt (handler cost 40 cycles), USART1 RX by DMA into a
-  circular buffer with the idle-line interrupt; fast path on, then the scalar kernel alone;
+  circular buffer with the idle-line interrupt; fast path on (the decoder's batch form with
+  the prefix extension: evaluated once per plan), then the plain batch form (run once per
+  pass), then the scalar kernel alone;
 - ``exti+rxne``: the same with an RXNE interrupt per gyro byte;
 - ``timer``: the encoders counted by TIM2/TIM3 in encoder mode (no edge interrupt).
 
@@ -87,6 +89,22 @@ def gyro_bytes(usart_char: int) -> tuple[np.ndarray, np.ndarray]:
     return cyc, vals
 
 
+class PlainBatch:
+    """The decoder's plain batch form only (no prefix extension): run once per pass."""
+
+    def __init__(self, fw: Firmware) -> None:
+        self.fw = fw
+
+    def run_batch(self, irqs: np.ndarray, idr: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        return self.fw.run_batch(irqs, idr, starts)
+
+    def save(self) -> Any:
+        return self.fw.save()
+
+    def restore(self, snap: Any) -> None:
+        self.fw.restore(snap)
+
+
 class Firmware:
     def __init__(self, mcu: Mcu, mode: str) -> None:
         self.mcu = mcu
@@ -105,8 +123,9 @@ class Firmware:
             mcu.tim3.enable()
         else:
             mcu.exti.configure(0b1111)
+            batch: Any = PlainBatch(self) if mode == "exti-plain" else self
             for line in range(4):
-                mcu.nvic.set_handler(Irq.EXTI0 + line, self.edge(line), 1, batch=self)
+                mcu.nvic.set_handler(Irq.EXTI0 + line, self.edge(line), 1, batch=batch)
         if mode == "exti+rxne":
             mcu.usart1.cr1 = CR1_UE | CR1_RE | CR1_RXNEIE
             mcu.nvic.set_handler(Irq.USART1, self.on_byte, 3)
@@ -133,6 +152,33 @@ class Firmware:
 
     def restore(self, snap: tuple[list[int], list[int]]) -> None:
         self.state, self.count = list(snap[0]), list(snap[1])
+
+    # Prefix extension (ExtiBatchPrefix): evaluate a plan once, then apply it prefix by prefix.
+    def speculate(self, irqs: np.ndarray, idr: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        axis = (irqs - Irq.EXTI0) // 2
+        self._spec = []
+        for ax in (0, 1):
+            idx = np.flatnonzero(axis == ax)
+            new = (idr[idx] >> (2 * ax)) & 3
+            prev = np.concatenate(([self.state[ax]], new))
+            move = np.concatenate(([0], np.cumsum(_QUAD[prev[:-1] * 4 + new])))
+            self._spec.append((idx, prev, move, self.count[ax]))
+        self._at = 0
+        return np.full(irqs.size, int(COSTS.edge), np.int64)
+
+    def advance(self, runs: int) -> None:
+        for ax, (idx, prev, move, c0) in enumerate(self._spec):
+            j = int(idx.searchsorted(runs))
+            self.state[ax] = int(prev[j])
+            self.count[ax] = c0 + int(move[j])
+        self._at = runs
+
+    def intact(self, runs: int) -> bool:
+        want = []
+        for idx, prev, move, c0 in self._spec:
+            j = int(idx.searchsorted(runs))
+            want += [int(prev[j]), c0 + int(move[j])]
+        return want == [self.state[0], self.count[0], self.state[1], self.count[1]]
 
     def run_batch(self, irqs: np.ndarray, idr: np.ndarray, starts: np.ndarray) -> np.ndarray:
         axis = (irqs - Irq.EXTI0) // 2
@@ -206,13 +252,14 @@ def main() -> int:
     inputs = make_inputs(1)
     print(f"one simulated second, {EDGES_PER_S} edges/s, 1 kHz TIM6, 1 kHz 36-byte frames")
     print(
-        f"{'mode':<11}{'window':>7}{'path':>8}{'wall s':>9}{'events':>9}{'events/s':>11}"
+        f"{'mode':<12}{'window':>6}{'path':>8}{'wall s':>9}{'events':>9}{'events/s':>11}"
         f"{'x real time':>12}{'CPU load':>10}{'lost':>6}  counts"
     )
     results = {}
     for mode, window, fast in (
         ("exti", 1, True),
         ("exti", 10, True),
+        ("exti-plain", 10, True),
         ("exti", 10, False),
         ("exti+rxne", 10, True),
         ("timer", 1, True),
@@ -222,7 +269,7 @@ def main() -> int:
         r = min((run(mode, window, fast, inputs) for _ in range(REPEATS)), key=_wall)
         results[(mode, window, fast)] = r
         print(
-            f"{mode:<11}{window:>5}ms{'fast' if fast else 'scalar':>8}{r['wall_s']:>9.3f}"
+            f"{mode:<12}{window:>4}ms{'fast' if fast else 'scalar':>8}{r['wall_s']:>9.3f}"
             f"{r['events']:>9}{r['events_per_s']:>11.0f}{r['rt_factor']:>12.1f}"
             f"{100 * r['cpu_load']:>9.2f}%{r['lost']:>6}  {r['counts']}"
         )

@@ -400,10 +400,10 @@ class Usart:
         c = self.char_cycles
         w0 = max(start, self._dr_free)
         h0 = max(w0, self._shift_free)
-        done = h0 + c * np.arange(1, n + 1, dtype=np.int64)
+        done = np.arange(h0 + c, h0 + c * n + 1, c, dtype=np.int64)  # h0 + c * (1..n)
         writes = [w0, *range(h0, h0 + c * (n - 1), c)]
         self._dr_free = h0 + c * (n - 1)
-        self._shift_free = int(done[-1])
+        self._shift_free = h0 + c * n
         self._tx_cyc.append(done)
         self._tx_data.append(bytes(data))
         self.tx_bytes += n
