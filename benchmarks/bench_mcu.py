@@ -110,6 +110,9 @@ class Firmware:
         self.mcu = mcu
         self.state = [0, 0]
         self.count = [0, 0]
+        self._spec: list[tuple[Any, ...]] = []
+        self._pending: int | None = None
+        self._at = 0
         self.rx = bytearray(72)
         mcu.tim6.configure(psc=83, arr=999)
         mcu.tim6.dier = 1
@@ -139,6 +142,7 @@ class Firmware:
         mcu, axis = self.mcu, line // 2
 
         def on_edge() -> int:
+            self._materialise()
             mcu.exti.pr = 1 << line
             new = (mcu.gpio.idr >> (2 * axis)) & 3
             self.count[axis] += int(_QUAD[self.state[axis] * 4 + new])
@@ -148,6 +152,7 @@ class Firmware:
         return on_edge
 
     def save(self) -> tuple[list[int], list[int]]:
+        self._materialise()
         return (list(self.state), list(self.count))
 
     def restore(self, snap: tuple[list[int], list[int]]) -> None:
@@ -155,6 +160,7 @@ class Firmware:
 
     # Prefix extension (ExtiBatchPrefix): evaluate a plan once, then apply it prefix by prefix.
     def speculate(self, irqs: np.ndarray, idr: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        self._materialise()
         axis = (irqs - Irq.EXTI0) // 2
         self._spec = []
         for ax in (0, 1):
@@ -167,20 +173,33 @@ class Firmware:
         return np.full(irqs.size, int(COSTS.edge), np.int64)
 
     def advance(self, runs: int) -> None:
-        for ax, (idx, prev, move, c0) in enumerate(self._spec):
-            j = int(idx.searchsorted(runs))
-            self.state[ax] = int(prev[j])
-            self.count[ax] = c0 + int(move[j])
-        self._at = runs
+        self._pending = runs  # applied when the state is next read (cheap between handlers)
+
+    def _materialise(self) -> None:
+        runs, self._pending = self._pending, None
+        if runs is not None:
+            for ax, (idx, prev, move, c0) in enumerate(self._spec):
+                j = int(idx.searchsorted(runs))
+                self.state[ax] = int(prev[j])
+                self.count[ax] = c0 + int(move[j])
+            self._at = runs
 
     def intact(self, runs: int) -> bool:
+        if self._pending is not None and self._pending == runs:
+            return True
+        self._materialise()
         want = []
         for idx, prev, move, c0 in self._spec:
             j = int(idx.searchsorted(runs))
             want += [int(prev[j]), c0 + int(move[j])]
         return want == [self.state[0], self.count[0], self.state[1], self.count[1]]
 
+    def counts(self) -> tuple[int, int]:
+        self._materialise()
+        return self.count[0], self.count[1]
+
     def run_batch(self, irqs: np.ndarray, idr: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        self._materialise()
         axis = (irqs - Irq.EXTI0) // 2
         for ax in (0, 1):
             new = (idr[axis == ax] >> (2 * ax)) & 3
@@ -231,7 +250,7 @@ def run(mode: str, window_ms: int, fast: bool, inputs: tuple) -> dict[str, Any]:
         t = nxt
     wall = time.perf_counter() - t0
     st = mcu.stats()
-    counts = (mcu.tim2.counts, mcu.tim3.counts) if mode == "timer" else tuple(fw.count)
+    counts = (mcu.tim2.counts, mcu.tim3.counts) if mode == "timer" else fw.counts()
     return {
         "wall_s": wall,
         "events": st.events,

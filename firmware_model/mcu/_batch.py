@@ -122,8 +122,9 @@ class ExtiBatchPrefix(ExtiBatchHandler, Protocol):
 class ExtiBatchPath:
     """The fast path bound to one MCU's core, EXTI and GPIO."""
 
-    #: Fewest edges worth a pass (fewer go through the scalar kernel).
-    min_edges = 8
+    #: Fewest edges worth a pass (fewer go through the scalar kernel). A pass costs a few
+    #: microseconds of Python, less than one scalar edge, so one edge is worth it.
+    min_edges = 1
     #: Speculation rounds before serving only the consistent prefix of a plan.
     max_rounds = 4
 

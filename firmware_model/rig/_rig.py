@@ -361,10 +361,6 @@ class Rig:
 
     def _power_on(self, at: int) -> None:
         mcu = Mcu(self._mcu_config, flash_image=self._flash_image)
-        if mcu.exti.batch_path is not None:
-            # The firmware's batch form is cheaper than scalar events even for one edge
-            # (measured: 25 % faster at low edge rates); the results are the same either way.
-            mcu.exti.batch_path.min_edges = 1
         mcu.gpio.set_levels(self._levels)
         self._mcu = mcu
         self._offset = at
