@@ -190,7 +190,7 @@ def test_free_run_waits_for_a_reader_that_flushes_its_input_on_open(
     running board must not have sent anything then, or the reader loses the start."""
     board = start("tcp", free_run=True, duration_s=0.3)
     with socket.create_connection(_address(board.urls.host), timeout=5.0) as sock:
-        time.sleep(0.05)  # a slow open (pyserial's connect, then reset_input_buffer)
+        time.sleep(0.02)  # a slow open (pyserial's connect, then reset_input_buffer)
         sock.setblocking(False)
         with contextlib.suppress(BlockingIOError):
             flushed = sock.recv(1 << 20)

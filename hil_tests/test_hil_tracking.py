@@ -21,10 +21,10 @@ pytestmark = pytest.mark.hil
 def test_estimate_tracks_truth_within_the_profile_bound(session: HostSession) -> None:
     driver, monitor = session.driver, session.monitor
     driver.wait_ready()
-    start, _ = driver.set_pose_to_truth()
+    first, _ = driver.set_pose_to_truth()
     run = driver.drive_line(0.25, 0.15, turn_rad=0.4, speed_mps=0.5)
     session.truth.wait_for(run.t_end_s)
-    poses = monitor.poses(start)[: run.last_index - start + 1]
+    poses = monitor.poses(first)[: run.last_index - first + 1]
     sb = Scoreboard(f"tracking on {session.board.link}")
     errors = score_tracking(
         sb, poses, TruthReference(session.truth.samples()), PROFILE_BOUNDS["ideal"]

@@ -168,16 +168,16 @@ class HostSession:
 
     def __init__(self, board: Board, tap: bool = False, **device_options: object) -> None:
         self.board = board
-        self._closers: list[object] = []
+        self._closers: list[Callable[[], None]] = []
         try:
             self.truth = TruthMonitor(board.urls.truth)
-            self._closers.append(self.truth)
+            self._closers.append(self.truth.close)
             self.drive = DriveClient(board.urls.drive)
-            self._closers.append(self.drive)
+            self._closers.append(self.drive.close)
             device_options.setdefault("timeout", 1.0)
             device_options.setdefault("retries", 3)
             self.dev = host.Device(board.urls.host, **device_options)  # type: ignore[arg-type]
-            self._closers.append(self.dev)
+            self._closers.append(self.dev.close)
             self.monitor = PoseMonitor(self.dev, tap=tap)
             self.driver = Driver(self.dev, self.monitor, self.drive, self.truth)
         except BaseException:
@@ -185,9 +185,10 @@ class HostSession:
             raise
 
     def close(self) -> None:
-        for thing in reversed(self._closers):
+        """Close the device, then the side channels (idempotent, never raises)."""
+        for close in reversed(self._closers):
             with contextlib.suppress(Exception):
-                thing.close()  # type: ignore[attr-defined]
+                close()
         self._closers.clear()
 
     def __enter__(self) -> HostSession:

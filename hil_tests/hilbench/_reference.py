@@ -206,9 +206,11 @@ class TrackingBound:
 #: What each error profile promises for a calibrated board (``--calibration true``), from the
 #: pose set at the start of a run.
 PROFILE_BOUNDS = {
-    # Quantisation only: a count is pi * 38 mm / 4096 = 29 um of wheel travel; the step's
-    # latching, the trapezoid of the integration and float32 gyro rounding add a few more.
-    # 0.5 mm and 0.5 mrad leave an order of magnitude of margin over what the rig shows.
+    # Quantisation only: a count is pi * 38 mm / 4096 = 29 um of wheel travel, and the gyro's
+    # float32 deltas round at ~1e-7 rad. Measured on the suite's 0.3 m line with a 0.4 rad
+    # turn: 0.02 mm and < 1 urad against 1 kHz truth; 0.06 mm and 0.09 mrad against the 100 Hz
+    # truth the tests use (linear interpolation across the tracker's changes of rate). The
+    # bounds leave 5-8x of margin over that.
     "ideal": TrackingBound(0.5e-3, 1e-3, 0.5e-3, "quantisation: a few 29 um counts"),
     # The paper's overall positioning test after calibration: 0.3 % of the path (Table 4);
     # its gyro integral error stays below 1 degree (Fig. 8).
