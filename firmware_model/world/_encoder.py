@@ -110,7 +110,7 @@ class Encoder:
         up = dn[step] > 0
         n0 = n_all[:-1][step]
         thr = np.where(up, n0 + 1 + j, n0 - j)
-        pos = 4.0 * (thr // 4) + self.b[thr % 4]
+        pos = 4.0 * (thr >> 2) + self.b[thr & 3]  # thr // 4 and thr % 4 (floor, any sign)
         qa, qb = q_all[:-1][step], q_all[1:][step]
         frac = np.clip((pos - qa) / (qb - qa), 0.0, 1.0)
         step_start = first_step_cycle + step.astype(np.int64) * step_cycles
@@ -122,8 +122,8 @@ class Encoder:
         idx = np.arange(total + 1, dtype=np.int64)
         cycle = (np.maximum.accumulate(np.concatenate(([self.last_cycle], cycle)) - idx) + idx)[1:]
         self.last_cycle = int(cycle[-1])
-        state = np.where(up, thr % 4, (thr - 1) % 4)
-        is_b = (thr % 2).astype(np.uint8)
+        state = np.where(up, thr & 3, (thr - 1) & 3)
+        is_b = (thr & 1).astype(np.uint8)
         level = np.where(is_b == 1, _LEVEL_B[state], _LEVEL_A[state]).astype(np.uint8)
         glitch = np.zeros(total, dtype=bool)
         edges = Edges(cycle, is_b, level, glitch)
