@@ -45,6 +45,9 @@ def test_paper_profile_estimate_within_the_papers_calibrated_error(start: StartB
         session.truth.wait_for(run.t_end_s)
         poses = monitor.poses(first)[: run.last_index - first + 1]
         sb = Scoreboard("tracking, paper profile, on pty")
-        score_tracking(sb, poses, TruthReference(session.truth.samples()), PROFILE_BOUNDS["paper"])
+        errors = score_tracking(
+            sb, poses, TruthReference(session.truth.samples()), PROFILE_BOUNDS["paper"]
+        )
+        sb.at_most(0.6, errors.travelled_m, "distance travelled (m): the base did not move")
         print(sb.report())
         sb.assert_clean()

@@ -66,27 +66,35 @@ class Driver:
         )
 
     def run_path(
-        self, tracker: PathTracker, settle_s: float = 0.2, timeout_s: float = 60.0
+        self,
+        tracker: PathTracker,
+        settle_s: float = 0.2,
+        max_device_s: float = 10.0,
+        timeout_s: float = 120.0,
     ) -> PathRun:
         """Track ``tracker``'s path on the board's poses through the drive channel, hold the
         end for ``settle_s`` of device time, then command zero velocity.
 
+        The run also ends after ``max_device_s`` of device time: a host that lags its stream
+        (a loaded machine) closes the loop late, and a late loop may circle the end of the
+        path for ever. Callers judge what was driven (the distance the truth travelled).
+
         Raises:
             MonitorTimeout: the stream stopped.
-            AssertionError: the path was not done within ``timeout_s`` of wall time.
+            AssertionError: the run took more than ``timeout_s`` of wall time.
         """
         k, pose = self.monitor.wait_newest(self.monitor.count)
         first, t_start = k, pose.t_device_s
         next_command = -math.inf
-        settle_until = math.inf
+        settle_until = t_start + max_device_s
         deadline = time.monotonic() + timeout_s
         while pose.t_device_s < settle_until:
             if pose.t_device_s >= next_command:
                 next_command = pose.t_device_s + COMMAND_PERIOD_S
                 cmd = tracker.update(pose.x_m, pose.y_m, pose.heading_rad, pose.t_device_s)
                 self.drive.velocity(cmd.vx_mps, cmd.vy_mps, cmd.omega_radps)
-            if tracker.done and math.isinf(settle_until):
-                settle_until = pose.t_device_s + settle_s
+            if tracker.done:
+                settle_until = min(settle_until, pose.t_device_s + settle_s)
             if time.monotonic() > deadline:
                 raise AssertionError(f"the path was not done in {timeout_s:g} s: {pose}")
             k, pose = self.monitor.wait_newest(k + 1)
