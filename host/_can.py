@@ -69,6 +69,8 @@ class CanTransport(Transport):
             raise PortOpenError(f"cannot open {url.text}: {err}") from err
         self._decoder = CanLinkDecoder(self.base)
         self._tx_id = CAN_BY_NAME["tunnel_to_device"].can_id(self.base)
+        #: Frames the interface could not parse (e.g. a garbled slcan line), skipped.
+        self.malformed = 0
 
     def _recv_internal(self, timeout: float) -> list[Item]:
         items: list[Item] = []
@@ -85,7 +87,11 @@ class CanTransport(Transport):
                 if n >= _BATCH:
                     break
                 msg = self._bus.recv(0)
-        except (can.CanError, OSError, ValueError, AttributeError, TypeError) as err:
+        except ValueError:
+            # python-can could not parse one frame (a garbled slcan line, say): the adapter is
+            # still there. Count it and go on; the frame is lost like any corrupted one.
+            self.malformed += 1
+        except (can.CanError, OSError, AttributeError, TypeError) as err:
             if self.closed:
                 return items
             raise LinkLostError(f"{self.url.text}: link lost: {err}") from err
@@ -115,4 +121,4 @@ class CanTransport(Transport):
                     port.close()
 
     def stats(self) -> dict[str, int]:
-        return self._decoder.stats()
+        return {**self._decoder.stats(), "malformed": self.malformed}

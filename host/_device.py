@@ -106,7 +106,7 @@ class Device:
         handshake: bool = True,
         reconnect: bool = True,
         backoff_s: tuple[float, float] = (0.05, 2.0),
-        hold_s: float = 0.003,
+        hold_s: float = 0.05,
     ) -> None:
         if timeout <= 0:
             raise ValueError(f"timeout: expected a positive time in s, got {timeout!r}")

@@ -68,7 +68,7 @@ class Pose:
     Attributes:
         seq: pose sequence number, unwrapped (on serial it equals the device's 32-bit
             ``pose_seq`` modulo 2**32; on CAN the 8-bit byte is unwrapped from the first pose
-            seen). It grows by the stream divider from one pose to the next.
+            seen). It grows by one per streamed pose (PROTOCOL.md §8): a gap is a lost pose.
         t_device_us: device time at the end of the step, µs, unwrapped (anchored to the device
             uptime when a handshake gave one).
         t_host_s: host receive time, ``time.monotonic()`` seconds.

@@ -7,7 +7,8 @@ passed, so a gap longer than the counter's wrap is still counted right. A pose w
 number is not above the last accepted one is a duplicate (or arrived out of order) and is dropped
 and counted; a pose whose time or sequence jumps back is a device restart. Velocity and raw parts
 are attached to the pose with the same sequence number; a pose is held back only while parts the
-stream is known to carry are still missing, for at most ``hold_s``.
+stream is known to carry are still missing, until the next pose arrives (the device sends a
+step's parts before the next step's pose) or at most ``hold_s``.
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ class StreamAssembler:
     """
 
     def __init__(
-        self, step_us: int | None = None, divider: int | None = None, hold_s: float = 0.003
+        self, step_us: int | None = None, divider: int | None = None, hold_s: float = 0.05
     ) -> None:
         self.step_us = step_us
         self.divider = None if divider is None else max(1, divider)

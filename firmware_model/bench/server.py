@@ -41,7 +41,7 @@ MAX_STEP_S = 0.05
 #: Simulated time per loop when free-running (s).
 FREE_RUN_STEP_S = 0.01
 #: Wall time between a TCP client's connection and the start of a free run (s).
-FREE_RUN_SETTLE_S = 0.2
+FREE_RUN_SETTLE_S = 0.5
 PORT_FORMS = "pty, tcp:PORT (tcp:0 picks a free port), slcan, virtual:CHANNEL"
 
 

@@ -152,3 +152,36 @@ def test_socketcan_opens_and_closes() -> None:  # pragma: no cover - needs a CAN
 def test_unknown_can_interface_is_a_url_error() -> None:
     with pytest.raises(host.UrlError, match=r"unknown python-can interface 'nosuch'.*virtual"):
         host.open_transport("can://nosuch/x")
+
+
+def test_a_malformed_can_frame_is_counted_not_a_lost_link(monkeypatch) -> None:
+    """A garbled slcan line makes python-can raise ValueError: skip it, keep the link."""
+    import can
+
+    from host import open_transport
+    from protocol import encode, tunnel_chunks
+
+    transport = open_transport("can://virtual/malformed-line")
+    peer = can.Bus(interface="virtual", channel="malformed-line")
+    try:
+        real_recv = transport._bus.recv
+        calls = {"n": 0}
+
+        def recv(timeout=None):
+            calls["n"] += 1
+            if calls["n"] == 1:
+                raise ValueError("non-hexadecimal number found in fromhex() arg")
+            return real_recv(timeout)
+
+        monkeypatch.setattr(transport._bus, "recv", recv)
+        assert transport.recv(0.05) is None  # the bad frame gives nothing, and no exception
+        reply = encode("pong", {"req_seq": 1, "token": 5, "uptime_us": 9})
+        for chunk in tunnel_chunks(reply):
+            peer.send(can.Message(arbitration_id=0x108, data=chunk, is_extended_id=False))
+        got = transport.recv(1.0)
+        assert got is not None
+        assert [getattr(item, "type", None) for item in got.items] == ["pong"]
+        assert transport.stats()["malformed"] == 1
+    finally:
+        peer.shutdown()
+        transport.close()
