@@ -6,7 +6,8 @@ import random
 import zlib
 
 import pytest
-from hypothesis import given, settings
+from fuzzing import fuzz
+from hypothesis import given
 from hypothesis import strategies as st
 
 from firmware_model.firmware import HDLC_TABLE, RequestParser, crc32_hdlc, device_costs
@@ -79,7 +80,7 @@ def test_parser_finds_exactly_the_frames_of_the_reference_decoder(seed: int) -> 
     )
 
 
-@settings(max_examples=150, deadline=None)
+@fuzz(150)
 @given(st.binary(max_size=300), st.integers(0, 255))
 def test_parser_never_skips_a_good_frame_after_garbage(garbage: bytes, seq: int) -> None:
     good = encode("ping", {"token": 0xDEADBEEF}, seq)

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import crcmod.predefined
 import pytest
-from hypothesis import given, settings
+from fuzzing import fuzz
+from hypothesis import given
 from hypothesis import strategies as st
 
 from firmware_model.firmware import (
@@ -131,7 +132,7 @@ def test_clean_stream_every_frame_in_order() -> None:
     assert rx.counters.seq_gaps == 0 and rx.counters.frames_bad == 0
 
 
-@settings(max_examples=60, deadline=None)
+@fuzz(60)
 @given(st.lists(st.integers(1, 50), min_size=1, max_size=80), st.integers(0, 2**32))
 def test_chunked_equals_bytewise(cuts: list[int], seed: int) -> None:
     rng = random.Random(seed)
@@ -156,7 +157,7 @@ def test_chunked_equals_bytewise(cuts: list[int], seed: int) -> None:
     assert a.counters == b.counters
 
 
-@settings(max_examples=80, deadline=None)
+@fuzz(80)
 @given(st.binary(max_size=400))
 def test_garbage_never_raises_and_is_never_accepted(data: bytes) -> None:
     sink = _Sink()
@@ -166,7 +167,7 @@ def test_garbage_never_raises_and_is_never_accepted(data: bytes) -> None:
     assert sink.deltas == []
 
 
-@settings(max_examples=60, deadline=None)
+@fuzz(60)
 @given(st.binary(max_size=120), st.integers(0, 35))
 def test_false_header_never_hides_a_good_frame(garbage: bytes, cut: int) -> None:
     """A false header just before a frame: the frame is still found (backtracking)."""

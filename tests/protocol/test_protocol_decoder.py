@@ -6,7 +6,8 @@ import random
 import zlib
 
 import pytest
-from hypothesis import given, settings
+from fuzzing import fuzz
+from hypothesis import given
 from hypothesis import strategies as st
 
 from protocol import MAX_FRAME, StreamDecoder, encode
@@ -188,7 +189,7 @@ def test_pending_bytes_are_bounded():
         assert dec.pending < MAX_FRAME
 
 
-@settings(max_examples=300, deadline=None)
+@fuzz(300)
 @given(st.binary(max_size=600), st.lists(st.integers(1, 80), max_size=20))
 def test_decoder_never_raises_and_never_invents_frames(data, sizes):
     frames, dec = feed_split(data, sizes)
@@ -214,7 +215,7 @@ segment = st.one_of(
 )
 
 
-@settings(max_examples=400, deadline=None)
+@fuzz(400)
 @given(st.lists(segment, max_size=12), st.lists(st.integers(1, 50), max_size=10))
 def test_bulk_decoder_equals_incremental(segments, sizes):
     data = b"".join(segments)
@@ -233,7 +234,7 @@ def test_bulk_decoder_equals_incremental(segments, sizes):
     ) <= len(data)
 
 
-@settings(max_examples=200, deadline=None)
+@fuzz(200)
 @given(st.lists(segment, max_size=12))
 def test_every_intact_frame_after_garbage_is_found(segments):
     data = b"".join(segments) + GOOD[4] + GOOD[0]
