@@ -3,6 +3,8 @@ on the other side: what it reads afterwards is still well formed."""
 
 from __future__ import annotations
 
+import time
+
 import can
 import pytest
 
@@ -18,8 +20,13 @@ def test_slcan_adapter_drops_whole_frames_when_its_host_stops_reading() -> None:
     bus = can.Bus(interface="slcan", channel=str(port._pty.path), bitrate=1_000_000,
                   sleep_after_open=0)  # fmt: skip
     try:
-        port.read_frames()  # the client's C, S8, O: the adapter opens
-        assert port.adapter.is_open
+        # The client's C, S8, O: the adapter opens. A pty hands the master what the client
+        # wrote a moment later (the kernel pushes it from a work queue), so poll for it.
+        deadline = time.monotonic() + 2.0
+        while not port.adapter.is_open and time.monotonic() < deadline:
+            port.read_frames()
+            time.sleep(0.001)
+        assert port.adapter.is_open, port.adapter
         sent = [(0x100 + k % 3, bytes([k & 0xFF, 1, 2, 3, 4, 5, 6, (k >> 8) & 0xFF]))
                 for k in range(6000)]  # fmt: skip
         for k in range(0, 3000, 3):  # 1000 poses of three frames, nobody reading
