@@ -310,6 +310,44 @@ class FixedOdometry:
 
     # ---- the step (ΔT timer handler) -------------------------------------------------------
 
+    def _step_inputs(self, count_x: int, count_y: int) -> tuple[int, int, int, int]:
+        """The start of every step: a pending set_pose, the counters' deltas, the gyro sum.
+
+        Wraps the latched counters to int32 and takes their deltas since the last step (a
+        delta beyond ``MAX_COUNTS_PER_STEP`` is a count jump: counted, latched as an encoder
+        fault, and taken as 0), applies the axis directions, and takes the gyro delta
+        accumulated since the last step.
+
+        Returns:
+            ``(cycles, nx, ny, g)``: the set_pose cycles (0 without one), the X and Y count
+            deltas (counts), the gyro delta (BA64).
+        """
+        d = self._d
+        cycles = 0
+        if self._pending_pose is not None:
+            self._apply_pose()
+            cycles += self._cost_pose
+        count_x = wrap_i32(count_x)
+        count_y = wrap_i32(count_y)
+        nx = wrap_i32(count_x - self._cx)
+        ny = wrap_i32(count_y - self._cy)
+        self._cx, self._cy = count_x, count_y
+        if not -MAX_COUNTS_PER_STEP <= nx <= MAX_COUNTS_PER_STEP:
+            self.count_jumps[0] += 1
+            self._enc_latched[0] = True
+            nx = 0
+        if not -MAX_COUNTS_PER_STEP <= ny <= MAX_COUNTS_PER_STEP:
+            self.count_jumps[1] += 1
+            self._enc_latched[1] = True
+            ny = 0
+        g = self._pending
+        self._pending = 0
+        self._silent = 0 if self._pending_frames else self._silent + 1
+        self._pending_frames = 0
+        self._gyro_sum = (self._gyro_sum + g) & MASK64
+        self.steps += 1
+        return cycles, nx * d.dir_x, ny * d.dir_y, g
+
     def step(self, count_x: int, count_y: int) -> int:
         """One ΔT step with the counters latched at its end (hardware sense, int32).
 
@@ -322,31 +360,7 @@ class FixedOdometry:
             The cycles this step took (its path: method, reported point, set_pose, bias).
         """
         d = self._d
-        cycles = 0
-        if self._pending_pose is not None:
-            self._apply_pose()
-            cycles += self._cost_pose
-        count_x = ((count_x + _H31) & MASK32) - _H31
-        count_y = ((count_y + _H31) & MASK32) - _H31
-        nx = ((count_x - self._cx + _H31) & MASK32) - _H31
-        ny = ((count_y - self._cy + _H31) & MASK32) - _H31
-        self._cx, self._cy = count_x, count_y
-        if not -MAX_COUNTS_PER_STEP <= nx <= MAX_COUNTS_PER_STEP:
-            self.count_jumps[0] += 1
-            self._enc_latched[0] = True
-            nx = 0
-        if not -MAX_COUNTS_PER_STEP <= ny <= MAX_COUNTS_PER_STEP:
-            self.count_jumps[1] += 1
-            self._enc_latched[1] = True
-            ny = 0
-        nx *= d.dir_x
-        ny *= d.dir_y
-        g = self._pending
-        self._pending = 0
-        self._silent = 0 if self._pending_frames else self._silent + 1
-        self._pending_frames = 0
-        self._gyro_sum = (self._gyro_sum + g) & MASK64
-        self.steps += 1
+        cycles, nx, ny, g = self._step_inputs(count_x, count_y)
         if self._bias_state == BiasState.ESTIMATING:
             return cycles + self._bias_step_update(g, nx, ny)
 
@@ -457,31 +471,7 @@ class FixedOdometry:
     def step_reference(self, count_x: int, count_y: int) -> int:
         """:meth:`step` written with the integer helpers, as the C port follows it."""
         d = self._d
-        cycles = 0
-        if self._pending_pose is not None:
-            self._apply_pose()
-            cycles += self._cost_pose
-        count_x = wrap_i32(count_x)
-        count_y = wrap_i32(count_y)
-        nx = wrap_i32(count_x - self._cx)
-        ny = wrap_i32(count_y - self._cy)
-        self._cx, self._cy = count_x, count_y
-        if not -MAX_COUNTS_PER_STEP <= nx <= MAX_COUNTS_PER_STEP:
-            self.count_jumps[0] += 1
-            self._enc_latched[0] = True
-            nx = 0
-        if not -MAX_COUNTS_PER_STEP <= ny <= MAX_COUNTS_PER_STEP:
-            self.count_jumps[1] += 1
-            self._enc_latched[1] = True
-            ny = 0
-        nx *= d.dir_x
-        ny *= d.dir_y
-        g = self._pending
-        self._pending = 0
-        self._silent = 0 if self._pending_frames else self._silent + 1
-        self._pending_frames = 0
-        self._gyro_sum = (self._gyro_sum + g) & MASK64
-        self.steps += 1
+        cycles, nx, ny, g = self._step_inputs(count_x, count_y)
         if self._bias_state == BiasState.ESTIMATING:
             return cycles + self._bias_step_update(g, nx, ny)
 

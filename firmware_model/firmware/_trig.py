@@ -54,6 +54,28 @@ def _sin_big(num: int, den: int, prec: int) -> int:
 SIN_TABLE_Q62: tuple[int, ...] = tuple(_sin_big(j, 512, 62) for j in range(QUARTER + 1))
 
 
+def _table_point(angle: int) -> tuple[int, int, int]:
+    """The nearest of the 1024 table angles to a BA64 angle, and the rest.
+
+    Returns:
+        ``(b, s0, c0)``: the signed rest ``angle - i * 2^54`` in BA64 (``|b| <= 2^53``), and
+        sin and cos of table angle ``i`` (``i * pi / 512``) in Q62.
+    """
+    a = angle & MASK64
+    i = ((a + (1 << 53)) >> 54) & 1023
+    b = ((a - (i << 54) + (1 << 63)) & MASK64) - (1 << 63)
+    j = i & 255
+    table = SIN_TABLE_Q62
+    quadrant = i >> 8
+    if quadrant == 0:
+        return b, table[j], table[QUARTER - j]
+    if quadrant == 1:
+        return b, table[QUARTER - j], -table[j]
+    if quadrant == 2:
+        return b, -table[j], -table[QUARTER - j]
+    return b, -table[QUARTER - j], table[j]
+
+
 def sin_cos_q62(angle: int) -> tuple[int, int]:
     """(sin, cos) of a BA64 angle in Q62 (value * 2^62); any int, taken modulo 2^64.
 
@@ -64,20 +86,7 @@ def sin_cos_q62(angle: int) -> tuple[int, int]:
     Returns:
         ``(sin, cos)``, each within 3e-18 of the exact value (|result| <= 2^62 + 16).
     """
-    a = angle & MASK64
-    i = ((a + (1 << 53)) >> 54) & 1023
-    b = ((a - (i << 54) + (1 << 63)) & MASK64) - (1 << 63)  # signed, |b| <= 2^53
-    j = i & 255
-    table = SIN_TABLE_Q62
-    quadrant = i >> 8
-    if quadrant == 0:
-        s0, c0 = table[j], table[QUARTER - j]
-    elif quadrant == 1:
-        s0, c0 = table[QUARTER - j], -table[j]
-    elif quadrant == 2:
-        s0, c0 = -table[j], -table[QUARTER - j]
-    else:
-        s0, c0 = -table[QUARTER - j], table[j]
+    b, s0, c0 = _table_point(angle)
     r = _ROUND62
     x = (b * PI_Q61 + r) >> 62  # radians, Q62
     x2 = (x * x + r) >> 62
@@ -91,20 +100,7 @@ _ROUND62 = 1 << 61
 
 def sin_cos_q62_reference(angle: int) -> tuple[int, int]:
     """:func:`sin_cos_q62` with the integer helpers (the form the C port follows)."""
-    a = angle & MASK64
-    i = ((a + (1 << 53)) >> 54) & 1023
-    b = ((a - (i << 54) + (1 << 63)) & MASK64) - (1 << 63)  # signed, |b| <= 2^53
-    quadrant = i >> 8
-    j = i & 255
-    table = SIN_TABLE_Q62
-    if quadrant == 0:
-        s0, c0 = table[j], table[QUARTER - j]
-    elif quadrant == 1:
-        s0, c0 = table[QUARTER - j], -table[j]
-    elif quadrant == 2:
-        s0, c0 = -table[j], -table[QUARTER - j]
-    else:
-        s0, c0 = -table[QUARTER - j], table[j]
+    b, s0, c0 = _table_point(angle)
     x = mul64(b, PI_Q61, 62)  # radians, Q62
     x2 = mul64(x, x, 62)
     sx = x - mul64(x, mul64(x2, INV6_Q62 - mul64(x2, INV120_Q62, 62), 62), 62)
