@@ -109,29 +109,28 @@ from firmware_model.mcu import (
 from protocol.catalogue import PARAMS_BY_NAME, DeviceState, StatusFlag, StreamContent
 
 _ID = {p.name: p.id for p in PARAMS_BY_NAME.values()}
-#: Parameters the odometry core derives its constants from (a change reconfigures it).
-CORE_PARAMS = frozenset(
-    (
-        "integration",
-        "counts_per_rev_x",
-        "counts_per_rev_y",
-        "wheel_diameter_x_m",
-        "wheel_diameter_y_m",
-        "dir_x",
-        "dir_y",
-        "k_x",
-        "k_y",
-        "alpha_rad",
-        "x_wheel_offset_m",
-        "y_wheel_offset_m",
-        "centre_x_m",
-        "centre_y_m",
-        "pose_point",
-        "gyro_scale",
-        "gyro_bias_radps",
-        "bias_time_ms",
-        "gyro_timeout_ms",
-    )
+#: Parameters the odometry core derives its constants from (a change reconfigures it), in
+#: catalogue order.
+CORE_PARAMS = (
+    "integration",
+    "counts_per_rev_x",
+    "counts_per_rev_y",
+    "wheel_diameter_x_m",
+    "wheel_diameter_y_m",
+    "dir_x",
+    "dir_y",
+    "k_x",
+    "k_y",
+    "alpha_rad",
+    "x_wheel_offset_m",
+    "y_wheel_offset_m",
+    "centre_x_m",
+    "centre_y_m",
+    "pose_point",
+    "gyro_scale",
+    "gyro_bias_radps",
+    "bias_time_ms",
+    "gyro_timeout_ms",
 )
 _BOOT_PARAMS = tuple(p.id for p in PARAMS_BY_NAME.values() if p.at_boot)
 _FRAME_COST = {

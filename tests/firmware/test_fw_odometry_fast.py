@@ -7,37 +7,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_model.firmware import FixedOdometry, FixedPointOverflowError, OdometryConfig
+from firmware_model.firmware import (
+    CORE_PARAMS,
+    FixedOdometry,
+    FixedPointOverflowError,
+    OdometryConfig,
+)
 from firmware_model.firmware._trig import sin_cos_q62, sin_cos_q62_reference
 from protocol.catalogue import PARAMS_BY_NAME
-
-#: Parameters the step reads, sampled over their whole accepted ranges.
-CORE = (
-    "integration",
-    "counts_per_rev_x",
-    "counts_per_rev_y",
-    "wheel_diameter_x_m",
-    "wheel_diameter_y_m",
-    "dir_x",
-    "dir_y",
-    "k_x",
-    "k_y",
-    "alpha_rad",
-    "x_wheel_offset_m",
-    "y_wheel_offset_m",
-    "centre_x_m",
-    "centre_y_m",
-    "pose_point",
-    "gyro_scale",
-    "gyro_bias_radps",
-    "bias_time_ms",
-    "gyro_timeout_ms",
-)
 
 
 def _config(rng: np.random.Generator) -> OdometryConfig:
     values = {}
-    for name in CORE:
+    for name in CORE_PARAMS:  # the parameters the step reads, over their whole ranges
         p = PARAMS_BY_NAME[name]
         if p.choices:
             values[name] = int(rng.choice(list(p.choices)))
