@@ -9,16 +9,14 @@ autouse check fails a test that leaves a thread, a file descriptor or a child pr
 
 from __future__ import annotations
 
-import os
 import sys
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parents[1] / "tests" / "support"))  # the leak check
 
 from hilbench import (
     LINKS,
@@ -29,6 +27,7 @@ from hilbench import (
     start_board,
     terminate_all,
 )
+from leaks import leak_check
 
 HERE = Path(__file__).parent
 
@@ -40,57 +39,11 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             raise pytest.UsageError(f"{item.nodeid}: every HIL test must be marked hil")
 
 
-def _fds() -> dict[int, str]:
-    out = {}
-    for name in os.listdir("/proc/self/fd"):
-        try:
-            out[int(name)] = os.readlink(f"/proc/self/fd/{name}")
-        except OSError:
-            continue  # the directory handle of listdir itself, already closed
-    return out
-
-
-def _children() -> set[int]:
-    """Processes whose parent is this one (including zombies not yet reaped)."""
-    me = os.getpid()
-    out = set()
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
-        try:
-            stat = Path(f"/proc/{name}/stat").read_text()
-        except OSError:
-            continue
-        # "pid (comm) state ppid ...": comm may hold spaces and parentheses.
-        fields = stat.rpartition(")")[2].split()
-        if len(fields) > 1 and int(fields[1]) == me:
-            out.add(int(name))
-    return out
-
-
 @pytest.fixture(autouse=True)
 def no_leaks() -> Iterator[None]:
     """Fail a test that leaves a thread, a file descriptor (port, socket, pipe) or a child
     process behind."""
-    threads = set(threading.enumerate())
-    fds = _fds()
-    children = _children()
-    yield
-    deadline = time.monotonic() + 5.0
-    while True:
-        new_threads = [t for t in threading.enumerate() if t not in threads and t.is_alive()]
-        now = _fds()
-        new_fds = {fd: target for fd, target in now.items() if fds.get(fd) != target}
-        new_children = _children() - children
-        if not (new_threads or new_fds or new_children):
-            return
-        if time.monotonic() > deadline:
-            break
-        time.sleep(0.02)
-    pytest.fail(
-        f"leaked threads {[t.name for t in new_threads]}, open fds {new_fds}, "
-        f"child processes {sorted(new_children)}"
-    )
+    yield from leak_check(timeout_s=5.0, poll_s=0.02, children=True)
 
 
 @pytest.fixture

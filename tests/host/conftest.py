@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,35 +20,13 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 
 from host_bench import LINKS, SERIAL_LINKS, Bench, start_fake
-
-
-def _fds() -> dict[int, str]:
-    out = {}
-    for name in os.listdir("/proc/self/fd"):
-        try:
-            out[int(name)] = os.readlink(f"/proc/self/fd/{name}")
-        except OSError:
-            continue  # the directory handle of listdir itself, already closed
-    return out
+from leaks import leak_check
 
 
 @pytest.fixture(autouse=True)
 def no_leaks() -> Iterator[None]:
     """Fail a test that leaves a thread running or a file descriptor (port, socket) open."""
-    threads = set(threading.enumerate())
-    fds = _fds()
-    yield
-    deadline = time.monotonic() + 2.0
-    while True:
-        new_threads = [t for t in threading.enumerate() if t not in threads and t.is_alive()]
-        now = _fds()
-        new_fds = {fd: target for fd, target in now.items() if fds.get(fd) != target}
-        if not new_threads and not new_fds:
-            return
-        if time.monotonic() > deadline:
-            break
-        time.sleep(0.01)
-    pytest.fail(f"leaked threads {[t.name for t in new_threads]}, open fds {new_fds}")
+    yield from leak_check(timeout_s=2.0, poll_s=0.01)
 
 
 def _bench_params() -> list[str]:
