@@ -73,6 +73,9 @@ def test_demo_runs_the_papers_line_end_to_end(tmp_path: Path) -> None:
         error_mm,
         abs_tol=0.02,
     ), "the printed error is not the distance between the printed poses"
+    # The demo holds the end until its estimate has arrived (within 2 mm), even when a busy
+    # machine makes the host read its poses late: the robot ends at the end of the line.
+    assert math.dist((float(est[1]), float(est[2])), (2000.0, 2000.0)) <= 2.0, text
     assert math.dist((float(true[1]), float(true[2])), (2000.0, 2000.0)) < 20.0, text
     link = re.search(r"link\s+(\d+) poses at (\d+) Hz, lost (\d+)", text)
     assert link is not None and int(link[1]) > 3000 and int(link[3]) == 0, text

@@ -4,9 +4,10 @@ Starts the simulated board (``opws serve`` on a pty, in a subprocess, in real ti
 it with the host library like any robot program, waits for the gyro bias estimation, sets the
 start pose (the paper's mechanical bracket), and drives the base along the line with the
 paper's trajectory tracker, fed by the board's own poses, through the drive side channel; the
-truth side channel gives the true pose. It prints the final estimated and true poses, the
-error, the board's CPU load and the link statistics, and writes ``trajectory.png``,
-``truth.tum``, ``estimate.tum`` and ``report.md`` into ``--out``.
+truth side channel gives the true pose. At the end it holds the end pose until its estimate has
+arrived (within 2 mm for 0.2 s; at least 0.5 s, at most 5 s). It prints the final estimated
+and true poses, the error, the board's CPU load and the link statistics, and writes
+``trajectory.png``, ``truth.tum``, ``estimate.tum`` and ``report.md`` into ``--out``.
 """
 
 from __future__ import annotations

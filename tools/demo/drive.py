@@ -7,14 +7,19 @@ import time
 from dataclasses import dataclass
 from typing import IO, Any
 
-from host import Device, DeviceStats, Pose
+from host import Device, DeviceStats, Pose, PoseSubscription
 from host.control import PathTracker
 from protocol import StatusFlag
 from tools.demo.board import BoardError, LineClient
 
 READY_TIMEOUT_S = 30.0
 RUN_TIMEOUT_S = 60.0
-SETTLE_S = 0.5
+SETTLE_S = 0.5  # the least time the end pose is held (the base's motor lag settles)
+#: The run has arrived once the estimate stays this close to the path's end (m) ...
+ARRIVE_TOLERANCE_M = 0.002
+#: ... for this long (s of device time), or at the latest after SETTLE_MAX_S of holding.
+ARRIVE_HOLD_S = 0.2
+SETTLE_MAX_S = 5.0
 COMMAND_PERIOD_S = 0.01  # the tracker runs at 100 Hz, as a robot's motion loop would
 #: Flags that make a pose untrustworthy: the demo stops rather than drive on them.
 FAULTS = (
@@ -74,6 +79,39 @@ def _send(drive: LineClient, tracker: PathTracker, pose: Pose) -> None:
     drive.send({"vx_mps": cmd.vx_mps, "vy_mps": cmd.vy_mps, "omega_radps": cmd.omega_radps})
 
 
+def _hold_end(
+    sub: PoseSubscription[Pose],
+    drive: LineClient,
+    tracker: PathTracker,
+    poses: list[Pose],
+    end: tuple[float, float],
+    next_command: float,
+) -> None:
+    """Hold the end pose until the robot has arrived, as a robot's motion loop would.
+
+    A base that lags its commands, or a host that reads its poses late (a busy robot
+    computer), overshoots the end; the tracker's hold brings it back. The hold lasts at least
+    SETTLE_S and ends once the estimate has stayed within ARRIVE_TOLERANCE_M of the end for
+    ARRIVE_HOLD_S (device time), or after SETTLE_MAX_S whatever the distance.
+    """
+    t_done = poses[-1].t_device_s
+    near_since: float | None = None
+    while True:
+        pose = sub.get()
+        poses.append(pose)
+        t = pose.t_device_s
+        if math.dist((pose.x_m, pose.y_m), end) <= ARRIVE_TOLERANCE_M:
+            near_since = t if near_since is None else near_since
+        else:
+            near_since = None
+        arrived = near_since is not None and t - near_since >= ARRIVE_HOLD_S
+        if t - t_done >= SETTLE_MAX_S or (arrived and t - t_done >= SETTLE_S):
+            return
+        if t >= next_command:
+            next_command = t + COMMAND_PERIOD_S
+            _send(drive, tracker, pose)
+
+
 def run_line(
     dev: Device, truth: LineClient, drive: LineClient, tracker: PathTracker, out: IO[str]
 ) -> DemoRun:
@@ -118,13 +156,7 @@ def run_line(
             if time.monotonic() > deadline:
                 raise BoardError("the robot did not reach the end of the path in time")
         t_motion = poses[-1].t_device_s - t_begin
-        # Hold the end pose while the base (motor lag) settles, then read the final pose.
-        settle_until = poses[-1].t_device_s + SETTLE_S
-        while poses[-1].t_device_s < settle_until:
-            poses.append(sub.get())
-            if poses[-1].t_device_s >= next_command:
-                next_command = poses[-1].t_device_s + COMMAND_PERIOD_S
-                _send(drive, tracker, poses[-1])
+        _hold_end(sub, drive, tracker, poses, end, next_command)
     drive.send({"vx_mps": 0.0, "vy_mps": 0.0, "omega_radps": 0.0})
     progress.show(f"  reached the end of the line after {t_motion:.2f} s", final=True)
     time.sleep(0.05)  # the last truth samples are on their way
