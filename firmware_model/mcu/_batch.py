@@ -711,20 +711,7 @@ class _Plan:
             self.inv_irq = exc - 16
             self.inv_cost = guess
         else:
-            gone = np.flatnonzero(lost)
-            handled = np.arange(n, dtype=np.int64)
-            if gone.size:
-                handled = np.delete(handled, gone)
-            start = sched.start[handled]
-            if (start[1:] < start[:-1]).any():  # a tail-chain by exception number
-                order = np.argsort(start, kind="stable")
-                handled = handled[order]
-                start = start[order]
-            self.inv_edge = handled
-            self.inv_before = ps - gone.searchsorted(ps)
-            self.inv_start = start
-            self.inv_irq = exc[handled] - 16
-            self.inv_cost = guess[handled]
+            self._invocations(sched.start, lost, ps, exc, guess)
         self.inv_idr: I64 = self.inv_start
         self.limit_p = pe.size  # periods from this index on are not served
         self.ranges: list[tuple[int, int, int, int]] = []  # served (edges a..b, runs ia..ib)
@@ -737,6 +724,31 @@ class _Plan:
         self.cur_k = 0
         self.cur_ia = 0
         self.cur_cd = 0
+
+    def _invocations(
+        self, start: I64, lost: NDArray[np.bool_], ps: I64, exc: I64, guess: I64
+    ) -> None:
+        """The invocations of a clustered schedule in start order: every edge but the lost
+        ones (the edges' own order unless a tail-chain went by exception number)."""
+        gone = np.flatnonzero(lost)
+        handled: I64 | None = None  # every edge, in edge order
+        if gone.size:
+            handled = np.delete(np.arange(lost.size, dtype=np.int64), gone)
+            start = start[handled]
+        if (start[1:] < start[:-1]).any():  # a tail-chain by exception number
+            order = np.argsort(start, kind="stable")
+            handled = order if handled is None else handled[order]
+            start = start[order]
+        if handled is None:
+            self.inv_edge = np.arange(lost.size, dtype=np.int64)
+            self.inv_irq = exc - 16
+            self.inv_cost = guess
+        else:
+            self.inv_edge = handled
+            self.inv_irq = exc[handled] - 16
+            self.inv_cost = guess[handled]
+        self.inv_before = ps - gone.searchsorted(ps) if gone.size else ps
+        self.inv_start = start
 
     def seek(self, p: int) -> None:
         """Make period ``p`` the next one to serve."""

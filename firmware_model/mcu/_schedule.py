@@ -83,9 +83,6 @@ def schedule_one_level(r: I64, exc: I64, cost: I64) -> Schedule:
         heads = head[pair].tolist()
         is_pair = set(heads)
         valid: list[int] = []
-        r_l = r.tolist()
-        exc_l = exc.tolist()
-        cost_l = cost.tolist()
         free = 0
         for k in inter.tolist():
             if k < free:
@@ -94,7 +91,7 @@ def schedule_one_level(r: I64, exc: I64, cost: I64) -> Schedule:
                 valid.append(k)
                 free = k + 2
                 continue
-            j, end = replay_busy_period(k, r_l, exc_l, cost_l, s)
+            j, end = _replay_from(k, r, exc, cost, s)
             period_end[k:j] = end
             replayed.append(np.arange(k, j, dtype=np.int64))
             free = j
@@ -119,14 +116,45 @@ def schedule_one_level(r: I64, exc: I64, cost: I64) -> Schedule:
     return s
 
 
+#: Requests converted to Python lists for a replay at first (a cluster is a few requests; the
+#: window grows when a busy period runs past it).
+REPLAY_WINDOW = 32
+
+
+def _replay_from(k: int, r: I64, exc: I64, cost: I64, s: Schedule) -> tuple[int, int]:
+    """:func:`replay_busy_period` from request ``k`` over a window of the arrays as lists
+    (converting whole arrays per replayed cluster would cost more than the replays)."""
+    n = r.size
+    width = REPLAY_WINDOW
+    while True:
+        stop = min(n, k + width)
+        out = replay_busy_period(
+            k, r[k:stop].tolist(), exc[k:stop].tolist(), cost[k:stop].tolist(), s, k, stop == n
+        )
+        if out is not None:
+            return out
+        width *= 4
+
+
 def replay_busy_period(
-    k: int, r: list[int], exc: list[int], cost: list[int], s: Schedule
-) -> tuple[int, int]:
+    k: int,
+    r: list[int],
+    exc: list[int],
+    cost: list[int],
+    s: Schedule,
+    base: int = 0,
+    complete: bool = True,
+) -> tuple[int, int] | None:
     """Replay the busy period that starts at request ``k`` (CPU asleep) with the kernel's rules
     for one priority level, filling ``s``; returns (first request after it, the cycle the CPU
-    sleeps again)."""
+    sleeps again).
+
+    ``r``, ``exc`` and ``cost`` hold requests ``base`` on (the first ``len(r)`` of them; all
+    the rest when ``complete``); None when the period reaches past the end of an incomplete
+    window (what was filled in is filled in again by a replay over a longer one).
+    """
     idle, entry, body, exit_, decide = 0, 1, 2, 3, 4
-    n = len(r)
+    end = base + len(r)
     pend: dict[int, int] = {}
     phase = idle
     cpu_next = NEVER
@@ -140,7 +168,12 @@ def replay_busy_period(
     lost = s.lost
     assert lost is not None
     while True:
-        t_in = r[i] if i < n else NEVER
+        if i < end:
+            t_in = r[i - base]
+        elif complete:
+            t_in = NEVER
+        else:
+            return None  # the next request lies beyond the window
         t = cpu_next if cpu_next <= t_in else t_in
         # 1. the CPU transition of this cycle
         if cpu_next == t:
@@ -151,7 +184,7 @@ def replay_busy_period(
                 ovh_out[j] = 0
                 cur = j
                 phase = body
-                cpu_next = t + cost[j]
+                cpu_next = t + cost[j - base]
             elif phase == body:
                 phase = decide
                 cpu_next = NEVER
@@ -159,13 +192,15 @@ def replay_busy_period(
                 ovh_out[cur] += t - phase_start
                 return i, t
         # 2. the inputs of this cycle
-        while i < n and r[i] == t:
-            e = exc[i]
+        while i < end and r[i - base] == t:
+            e = exc[i - base]
             if e in pend:
                 lost[i] = True
             else:
                 pend[e] = i
             i += 1
+        if i == end and not complete:
+            return None  # the request after the window may come at this cycle too
         # 3. the NVIC decision (one priority level: no preemption, no late arrival)
         if phase == decide:
             if pend:

@@ -252,3 +252,25 @@ def test_the_plan_schedule_equals_the_kernel(
     lost_edges = sorted(zip(r[lost].tolist(), ln[lost].tolist(), strict=True))
     assert lost_edges == sorted((c, a) for c, k, a in tr if k == TraceKind.LOST)
     assert sorted(set(s.period_end.tolist())) == sleeps
+
+
+@pytest.mark.parametrize("window", [1, 2, 5])
+def test_a_cluster_replay_longer_than_its_window_is_replayed_again(
+    window: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Clusters are replayed over a window of the requests; a busy period that runs past it is
+    replayed over a longer one: the schedule is the one a window of every request gives."""
+    from firmware_model.mcu import _schedule
+
+    rng = np.random.default_rng(window)
+    n = 3000
+    r = 100 + np.cumsum(rng.integers(0, 40, n)).astype(np.int64)  # dense: long clusters
+    exc = rng.integers(0, 4, n).astype(np.int64) + Irq.EXTI0 + 16
+    cost = rng.integers(1, 60, n).astype(np.int64)
+    whole = _schedule.schedule_one_level(r, exc, cost)
+    monkeypatch.setattr(_schedule, "REPLAY_WINDOW", window)
+    short = _schedule.schedule_one_level(r, exc, cost)
+    assert whole.lost is not None and short.lost is not None
+    assert int(np.diff(np.flatnonzero(np.diff(whole.period_end))).max()) > window  # long ones
+    for name in ("start", "lost", "ovh_in", "ovh_out", "period_end", "clustered_edges"):
+        assert np.array_equal(getattr(whole, name), getattr(short, name)), name
