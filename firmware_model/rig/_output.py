@@ -8,6 +8,7 @@ import numpy as np
 import numpy.typing as npt
 
 from firmware_model.mcu import CanFrame, McuStats
+from firmware_model.rig._tum import TumRows
 
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -22,6 +23,8 @@ class Truth:
         x_c_m, y_c_m: robot centre O_C (m).
         x_r_m, y_r_m: odometer origin O_R (m).
         heading_rad: heading, CCW positive, unwrapped (rad).
+        tum: the samples' ``truth.tum`` rows when the world's process formatted them
+            (``Rig(world_process=True)``), else ``None``.
     """
 
     cycle: I64
@@ -30,6 +33,7 @@ class Truth:
     x_r_m: F64
     y_r_m: F64
     heading_rad: F64
+    tum: TumRows | None = None
 
     @classmethod
     def empty(cls) -> Truth:
@@ -40,7 +44,12 @@ class Truth:
     def concatenate(cls, parts: list[Truth]) -> Truth:
         if not parts:
             return cls.empty()
-        return cls(*(np.concatenate([getattr(p, name) for p in parts]) for name in _TRUTH_FIELDS))
+        rows = [p.tum for p in parts if p.tum is not None]
+        c, xc, yc, xr, yr, h = (
+            np.concatenate([getattr(p, name) for p in parts]) for name in _TRUTH_FIELDS
+        )
+        tum = TumRows.concatenate(rows) if len(rows) == len(parts) else None
+        return cls(c, xc, yc, xr, yr, h, tum)
 
     def select(self, a: int, b: int) -> Truth:
         """Samples ``a .. b-1`` (indices)."""
@@ -51,6 +60,7 @@ class Truth:
             self.x_r_m[a:b],
             self.y_r_m[a:b],
             self.heading_rad[a:b],
+            None if self.tum is None else self.tum.select(a, b),
         )
 
     def __len__(self) -> int:

@@ -45,6 +45,7 @@ from firmware_model.mcu import (
     frame_bits,
     seconds_to_cycles,
 )
+from firmware_model.rig._board_frame import POINTS
 from firmware_model.rig._errors import RigError
 from firmware_model.rig._factory import factory_flash_image, factory_values
 from firmware_model.rig._output import RigOutput, RigStats, Truth, merge_stats
@@ -116,7 +117,9 @@ class Rig:
         flash_timing: ``typical`` or ``max`` flash program/erase times.
         watchdog: the firmware starts the independent watchdog.
         world_process: compute the world ahead in a second process (:mod:`._remote`), for runs
-            whose world nothing changes: the same outputs; a command, release or gyro fault
+            whose world nothing changes: the same outputs, and the truth handed out carries
+            its ``truth.tum`` rows (:attr:`Truth.tum`: the factory configuration's reported
+            point in the board's frame, formatted there); a command, release or gyro fault
             then raises :class:`RigError`. Call :meth:`close` at the end.
 
     Raises:
@@ -155,15 +158,20 @@ class Rig:
             raise ValueError(f"flash_timing: expected typical or max, got {flash_timing!r}")
         world_args = (scenario, profile, seed, clock_hz, hardware, speed_mps, run)
         self.world = World(*world_args)
-        # Where the run's hand-out comes from: the world itself, or its copy in a process.
-        self._remote = RemoteWorld(self.world, world_args) if world_process else None
-        self._source: World | RemoteWorld = self._remote or self.world
         self.clock_hz = clock_hz
         self.link = link
         self.decoder = decoder
         self.calibration = calibration
         self.options = BoardOptions(link=Link(link), gyro_input=gyro_input, watchdog=watchdog)  # type: ignore[arg-type]
         self.factory_config = factory_values(self.world, calibration, decoder, config)
+        # Where the run's hand-out comes from: the world itself, or its copy in a process
+        # (which also formats the truth.tum rows of the factory's reported point).
+        self._remote = (
+            RemoteWorld(self.world, world_args, POINTS[self.factory_config["pose_point"]])
+            if world_process
+            else None
+        )
+        self._source: World | RemoteWorld = self._remote or self.world
         layout = FlashLayout(timing=flash_timing)  # type: ignore[arg-type]
         self._mcu_config = McuConfig(
             clock=clock_tree(clock_hz), flash=layout, fast=fast, trace=trace
@@ -336,7 +344,10 @@ class Rig:
         world = self._source
         if world.cycle >= need:
             return
-        c = world.hand_out(need)
+        if self._remote is not None:
+            c, rows = self._remote.hand_out(need)
+        else:
+            c, rows = self.world.hand_out(need), None
         self._take_edges(c.edge_cycle, c.edge_line, c.edge_level, need)
         if c.gyro_cycle.size:
             self._b_cyc = np.concatenate((self._b_cyc, c.gyro_cycle))
@@ -350,6 +361,7 @@ class Rig:
                     c.truth_x_r_m,
                     c.truth_y_r_m,
                     c.truth_heading_rad,
+                    rows,
                 )
             )
 

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from firmware_model.rig._board_frame import POINTS, BoardFrame
 from firmware_model.rig._output import RigOutput, Truth
 from firmware_model.rig._rig import Rig
 from firmware_model.rig._setup import BoardSetup
@@ -115,10 +116,10 @@ class _TruthTrack:
     """
 
     def __init__(self, point: str, clock_hz: int, out: AtomicFile | None) -> None:
-        self.point = point
+        self.frame = BoardFrame(point)
         self.clock_hz = clock_hz
+        self.file = out
         self.out = _TumWriter(out)
-        self.origin: tuple[float, float, float] | None = None
         self.path_m = 0.0
         self._last: tuple[float, float] | None = None
         self._chunks: list[tuple[I64, F64, F64, F64]] = []
@@ -127,15 +128,7 @@ class _TruthTrack:
     def add(self, t: Truth) -> None:
         if not len(t):
             return
-        if self.origin is None:
-            self.origin = (float(t.x_r_m[0]), float(t.y_r_m[0]), float(t.heading_rad[0]))
-        x0, y0, h0 = self.origin
-        px, py = (t.x_c_m, t.y_c_m) if self.point == "centre" else (t.x_r_m, t.y_r_m)
-        c, s = math.cos(h0), math.sin(h0)
-        dx, dy = px - x0, py - y0
-        x = c * dx + s * dy
-        y = -s * dx + c * dy
-        h = t.heading_rad - h0
+        x, y, h = self.frame.move(t)
         if self._last is not None:
             first = math.hypot(float(x[0]) - self._last[0], float(y[0]) - self._last[1])
             # The same sum as over the steps with the previous sample prepended.
@@ -144,7 +137,12 @@ class _TruthTrack:
         else:
             self.path_m += float(np.hypot(np.diff(x), np.diff(y)).sum())
         self._last = (float(x[-1]), float(y[-1]))
-        self.out.add(t.cycle / self.clock_hz, x, y, h)
+        if t.tum is not None and self.file is not None:
+            # Formatted in the world's process (the same rows): written in order.
+            self.out.flush()
+            self.file.write(t.tum.data)
+        else:
+            self.out.add(t.cycle / self.clock_hz, x, y, h)
         self._chunks.append((t.cycle, x, y, h))
         self._lo = int(t.cycle[-1]) - _TRUTH_HELD_S * self.clock_hz
         while len(self._chunks) > 1 and self._chunks[0][0][-1] < self._lo:
@@ -406,7 +404,7 @@ def _simulate(
         key=lambda r: (r[0], r[1]),
     )
     end = rig.world.end_cycle if duration_s is None else rig.cycles(duration_s, "ceil")
-    point = "centre" if rig.factory_config["pose_point"] == 1 else "odometer"
+    point = POINTS[rig.factory_config["pose_point"]]
     files: dict[str, AtomicFile] = {}
     names = ["truth.tum", "estimate.tum", "capture.bin" if link == "serial" else "capture.log"]
     folder = None if out_dir is None else OutputFolder(out_dir, "stats.json")

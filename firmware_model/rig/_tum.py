@@ -10,10 +10,13 @@ matrix, and the unused leading positions are squeezed out in one pass.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 
 F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
 
 #: Values whose count of 10**-decimals reaches this are formatted by Python: below it the
 #: count and its base-1000 digits are exact in float64 arithmetic (floor of a correctly
@@ -91,6 +94,46 @@ def tum_rows(t_s: F64, x_m: F64, y_m: F64, heading_rad: F64) -> bytes:
             b"\n",
         ]
     )
+
+
+@dataclass(frozen=True)
+class TumRows:
+    """TUM rows already formatted (:func:`tum_rows`), cut by row.
+
+    Attributes:
+        data: the rows' bytes.
+        ends: the byte offset in ``data`` just past each row's line end.
+    """
+
+    data: bytes
+    ends: I64
+
+    @classmethod
+    def of(cls, t_s: F64, x_m: F64, y_m: F64, heading_rad: F64) -> TumRows:
+        """:func:`tum_rows` of the columns, with the end of every row."""
+        data = tum_rows(t_s, x_m, y_m, heading_rad)
+        ends = np.flatnonzero(np.frombuffer(data, np.uint8) == 10) + 1
+        return cls(data, ends.astype(np.int64))
+
+    def select(self, a: int, b: int) -> TumRows:
+        """Rows ``a .. b-1``."""
+        if a >= b:
+            return TumRows(b"", self.ends[:0])
+        lo = int(self.ends[a - 1]) if a else 0
+        ends = self.ends[a:b]
+        return TumRows(self.data[lo : int(ends[-1])], ends - lo if lo else ends)
+
+    @classmethod
+    def concatenate(cls, parts: list[TumRows]) -> TumRows:
+        """The rows of ``parts`` one after the other."""
+        if len(parts) == 1:
+            return parts[0]
+        shift = np.cumsum([0] + [len(p.data) for p in parts[:-1]])
+        ends = np.concatenate([p.ends + s for p, s in zip(parts, shift.tolist(), strict=True)])
+        return cls(b"".join(p.data for p in parts), ends.astype(np.int64))
+
+    def __len__(self) -> int:
+        return int(self.ends.size)
 
 
 def _literal(text: bytes) -> npt.NDArray[np.uint32]:

@@ -13,6 +13,7 @@ import pytest
 from rig_helpers import PAPER_LINE_15, scenario
 
 from firmware_model.rig import BoardSetup, Rig, RigError, simulate
+from firmware_model.rig._board_frame import BoardFrame
 
 #: Wall-clock figures of a summary: the only ones allowed to differ between engines.
 WALL_KEYS = ("wall_seconds", "realtime_factor")
@@ -134,6 +135,22 @@ def test_the_window_changes_no_file(tmp_path: Path) -> None:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     docs = [json.loads((tmp_path / d / "stats.json").read_text()) for d in "ab"]
     assert _without_wall_clock(docs[0]) == _without_wall_clock(docs[1])
+
+
+def test_a_world_in_a_second_process_formats_the_truth_rows() -> None:
+    """The truth the rig hands out carries the rows of ``truth.tum`` the world's process
+    formatted: the reported point's truth in the board frame, as the rig's process would
+    print it, window after window (windows cut across the process's blocks)."""
+    rig = Rig("paper-line-1.5", "paper", 1, config={"pose_point": "odometer"}, world_process=True)
+    frame = BoardFrame("odometer")
+    try:
+        for end_s in ("0.0013", "0.07", "0.1", "0.1001", "0.23"):
+            truth = rig.advance(rig.cycles(end_s)).truth
+            assert truth.tum is not None and len(truth.tum) == len(truth)
+            assert truth.tum.data == frame.tum_rows(truth, rig.clock_hz).data, end_s
+    finally:
+        rig.close()
+    assert Rig("idle", window_s=0.001).advance(1000).truth.tum is None  # world in process
 
 
 def test_a_world_in_a_second_process_cannot_react() -> None:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
-from firmware_model.rig._tum import fixed_columns, tum_rows
+from firmware_model.rig._tum import TumRows, fixed_columns, tum_rows
 
 #: Ties and near-ties of the last decimal, signed zeros, huge and non-finite values.
 SPECIAL = [0.0, -0.0, -1e-12, 5e-10, -5e-10, 2.5e-9, 1.0000000005, 0.125, -2.5, 1e15, -3e17]
@@ -41,3 +42,22 @@ def test_tum_rows_match_the_row_by_row_format() -> None:
     ).encode()
     assert tum_rows(t, x, y, h) == expect
     assert tum_rows(t[:0], x[:0], y[:0], h[:0]) == b""
+
+
+def test_rows_cut_and_joined_are_the_rows_of_the_cut_columns() -> None:
+    """``TumRows`` cut anywhere and joined again: the rows ``tum_rows`` prints for those
+    samples (the rig hands out the world's process's rows window by window)."""
+    rng = np.random.Generator(np.random.PCG64(2))
+    n = 300
+    cols = [np.arange(n) * 1e-4, *(rng.standard_normal(n) for _ in range(3))]
+    cols[1][7] = math.nan  # a row formatted by Python
+    rows = TumRows.of(*cols)
+    assert len(rows) == n and rows.data == tum_rows(*cols)
+    cuts = [0, 1, 1, 7, 8, 150, 299, 300]
+    parts = [rows.select(a, b) for a, b in itertools.pairwise(cuts)]
+    for (a, b), part in zip(itertools.pairwise(cuts), parts, strict=True):
+        assert part.data == tum_rows(*(c[a:b] for c in cols)) and len(part) == b - a
+    joined = TumRows.concatenate([p for p in parts if len(p)])
+    assert joined.data == rows.data and joined.ends.tolist() == rows.ends.tolist()
+    again = joined.select(5, 160)
+    assert again.data == tum_rows(*(c[5:160] for c in cols))
