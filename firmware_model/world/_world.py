@@ -30,6 +30,7 @@ from firmware_model.world._hardware import (
     true_calibration,
     true_geometry,
 )
+from firmware_model.world._kvh import FRAME_BYTES
 from firmware_model.world._profile import Profile, load_profile
 from firmware_model.world._scenario import Scenario, load_scenario
 from firmware_model.world._se2 import chord_to_twist, twist_to_chord, twist_to_chord_1
@@ -214,8 +215,16 @@ class World:
             "glitch": np.zeros(0, bool),
         }
         self._pend_frames = FrameRecords.empty()
+        # UART bytes not handed out: of the frames taken, then of the first ``_ahead``
+        # pending frames, rendered ahead (``_ahead_seq``: the gyro's last sequence sent
+        # before them).
         self._pend_bytes = (np.zeros(0, np.int64), np.zeros(0, np.uint8))
+        self._ahead = 0
+        self._ahead_seq = -1
         self._pend_truth: dict[str, np.ndarray] = self._initial_truth()
+        # The first _e0 pending edges, _f0 pending frames and _t0 pending truth samples are
+        # handed out already (cut off by _settle before the pending arrays are joined or kept).
+        self._e0 = self._f0 = self._t0 = 0
         x, y, h = self.start_pose
         c, s = math.cos(h), math.sin(h)
         cxo, cyo = self.geometry.centre_m
@@ -354,6 +363,7 @@ class World:
             count: frames affected (crc, drop, stuck, status).
         """
         self._gyro.inject(self._cursor, kind, count)
+        self._unrender_ahead()
 
     def advance(self, until_cycle: int) -> WorldChunk:
         """Produce everything with ``cycle < until_cycle`` not produced before.
@@ -403,9 +413,9 @@ class World:
             if not self._snaps or self._snaps[-1]["k"] != self._k:
                 self._snaps.append(self._snapshot())
             self._compute_to(target)
-        pe = self._pend_edges
+        pe, e0 = self._pend_edges, self._e0
         m = int(np.searchsorted(pe["cycle"], until_cycle, side="left"))
-        return pe["cycle"][:m], pe["line"][:m], pe["level"][:m]
+        return pe["cycle"][e0:m], pe["line"][e0:m], pe["level"][e0:m]
 
     def run(self, duration_s: float | None = None, window_s: float = 1.0) -> WorldChunk:
         """Advance to the end of the run (default: :attr:`end_cycle`) and join the windows."""
@@ -475,6 +485,7 @@ class World:
 
     def _snapshot(self) -> dict[str, Any]:
         """Everything :meth:`_compute` changes, to undo a speculation."""
+        self._settle()
         return {
             "k": self._k, "pose": self._pose, "v_last": self._v_last, "mode": self._mode,
             "scen": self._scen_steps, "cmd": self._cmd,
@@ -496,6 +507,7 @@ class World:
     def _rewind(self) -> None:
         """Bring the computed physics back to :attr:`step_boundary` (undo speculation)."""
         self._quiet = 0
+        self._unrender_ahead()
         b = self.step_boundary // self.step_cycles
         if self._k > b:
             usable = [snap for snap in self._snaps if snap["k"] <= b]
@@ -514,6 +526,7 @@ class World:
             gy.k, gy.theta_last, gy.v_last, gy.gm, gy.rng.bit_generator.state = snap["gyro"]
             self._pend_edges, self._pend_truth = snap["edges"], snap["truth"]
             self._pend_frames = snap["frames"]
+            self._e0 = self._f0 = self._t0 = 0
             self._compute_to(b)
             # What was handed out since the snapshot came out again, identical: drop it.
             cur = self._cursor
@@ -526,7 +539,20 @@ class World:
         self._snaps = []
 
     # ------------------------------------------------------------------ one batch
+    def _settle(self) -> None:
+        """Cut the handed-out head off the pending edges, frames and truth (``_e0``, ...)."""
+        if self._f0:
+            f0, self._f0 = self._f0, 0
+            self._pend_frames = self._pend_frames.take(slice(f0, None))
+        if self._e0:
+            e0, self._e0 = self._e0, 0
+            self._pend_edges = {key: arr[e0:] for key, arr in self._pend_edges.items()}
+        if self._t0:
+            t0, self._t0 = self._t0, 0
+            self._pend_truth = {key: arr[t0:] for key, arr in self._pend_truth.items()}
+
     def _compute(self, n: int) -> None:
+        self._settle()
         k0, G, dt = self._k, self.step_cycles, self.dt_s
         if self._mode == "scenario":
             u, w, phi = self._scenario_twist(self._scen_steps, n)
@@ -636,14 +662,15 @@ class World:
         self,
         until: int,
         pending: dict[str, np.ndarray],
+        first: int,
         last: tuple[dict[str, np.ndarray], int] | None,
     ) -> TruthPoint:
         """Truth at exactly ``until``: a sample, or the last one (``last``) moved along the
-        next step (the first ``pending`` sample)."""
+        next step (the first pending sample: ``pending``'s sample ``first``)."""
         G = self.step_cycles
-        nxt = {key: float(pending[key][0]) for key in ("u", "w", "phi", "ds_x", "ds_y")}
+        nxt = {key: float(pending[key][first]) for key in ("u", "w", "phi", "ds_x", "ds_y")}
         if until % G == 0:
-            base = {key: float(arr[0]) for key, arr in pending.items()}
+            base = {key: float(arr[first]) for key, arr in pending.items()}
             f = 0.0
         else:
             assert last is not None
@@ -674,45 +701,76 @@ class World:
         their faults); the truth at ``until`` is computed when asked for. ``lean``: only the
         edge and truth fields a board's hand-out carries (:data:`_LEAN_EDGE`,
         :data:`_LEAN_TRUTH`)."""
-        pe = self._pend_edges
+        pe, e0 = self._pend_edges, self._e0
         m = int(pe["cycle"].searchsorted(until, "left"))
-        out_e = (
-            {key: pe[key][:m] for key in _LEAN_EDGE}
-            if lean
-            else {key: arr[:m] for key, arr in pe.items()}
-        )
-        self._pend_edges = {key: arr[m:] for key, arr in pe.items()}
+        out_e = {key: pe[key][e0:m] for key in (_LEAN_EDGE if lean else pe)}
+        self._e0 = max(e0, m)
 
-        frames = self._pend_frames
-        nf = int(frames.start_cycle.searchsorted(until, "left"))
-        pc, pv = self._pend_bytes
+        frames, f0 = self._pend_frames, self._f0
+        nf = max(f0, int(frames.start_cycle.searchsorted(until, "left")))
         now = fault = None
-        if nf:
-            now = frames.take(slice(0, nf))
-            self._pend_frames = frames.take(slice(nf, None))
-            bc, bv, fault = self._gyro.render(now)
+        if nf > f0:
+            fault = self._render(frames, f0, nf)
+            now = None if lean else frames.take(slice(f0, nf))
+            self._f0 = nf
+        pc, pv = self._pend_bytes
+        mb = int(pc.searchsorted(until, "left"))
+        self._pend_bytes = (pc[mb:], pv[mb:])
+
+        pt, t0 = self._pend_truth, self._t0
+        mt = max(t0, int(pt["cycle"].searchsorted(until, "left")))
+        out_t = {key: pt[key][t0:mt] for key in (_LEAN_TRUTH if lean else pt)}
+        self._t0 = mt
+        if mt > t0:
+            self._last_sample = (pt, mt - 1)  # the last sample handed out, every field
+        self._end_args = (until, pt, mt, self._last_sample)
+        self._truth_now = None
+        return out_e, (pc[:mb], pv[:mb]), out_t, now, fault
+
+    def _render(self, frames: FrameRecords, f0: int, nf: int) -> npt.NDArray[np.uint8]:
+        """Turn the pending frames ``f0 .. nf-1`` (taken now; ``frames`` is
+        ``_pend_frames``) into UART bytes (``_pend_bytes``) and return their fault bits.
+
+        The ``_ahead`` pending frames from ``f0`` on have their bytes at the end of
+        ``_pend_bytes`` already: when no fault touches any pending frame, every one is
+        rendered at once (their bytes are sent as sampled; :meth:`_unrender_ahead` takes
+        them back when a fault or a rewind changes what they would be), else only those taken
+        now.
+        """
+        ahead = f0 + self._ahead  # first frame not rendered
+        fault = np.zeros(nf - f0, np.uint8)
+        if nf > ahead:
+            gyro = self._gyro
+            n = len(frames)
+            if ahead == f0:
+                self._ahead_seq = gyro.faults.last_sent_seq
+            every = gyro.faults.idle(int(frames.start_cycle[n - 1]) + 1)
+            bc, bv, f = gyro.render(frames.take(slice(ahead, n if every else nf)))
+            if not every:
+                fault[ahead - f0 :] = f
             if bc.size:
-                pc, pv = (
+                pc, pv = self._pend_bytes
+                self._pend_bytes = (
                     (bc, bv)
                     if not pc.size
                     else (np.concatenate((pc, bc)), np.concatenate((pv, bv)))
                 )
-        mb = int(pc.searchsorted(until, "left"))
-        self._pend_bytes = (pc[mb:], pv[mb:])
+            ahead = n if every else nf
+        self._ahead = ahead - nf
+        if self._ahead:
+            self._ahead_seq = int(frames.sequence[nf - 1])
+        return fault
 
-        pt = self._pend_truth
-        mt = int(pt["cycle"].searchsorted(until, "left"))
-        out_t = (
-            {key: pt[key][:mt] for key in _LEAN_TRUTH}
-            if lean
-            else {key: arr[:mt] for key, arr in pt.items()}
-        )
-        self._pend_truth = {key: arr[mt:] for key, arr in pt.items()}
-        if mt:
-            self._last_sample = (pt, mt - 1)  # the last sample handed out, every field
-        self._end_args = (until, self._pend_truth, self._last_sample)
-        self._truth_now = None
-        return out_e, (pc[:mb], pv[:mb]), out_t, now, fault
+    def _unrender_ahead(self) -> None:
+        """Take back the bytes of the frames rendered ahead of the hand-out (a gyro fault or
+        a rewind changes them): the gyro's state as if only the frames handed out had been
+        rendered."""
+        if self._ahead:
+            k = self._ahead * FRAME_BYTES
+            pc, pv = self._pend_bytes
+            self._pend_bytes = (pc[:-k], pv[:-k])
+            self._gyro.faults.last_sent_seq = self._ahead_seq
+            self._ahead = 0
 
     def hand_out(self, until_cycle: int) -> Handout:
         """:meth:`advance` to ``until_cycle`` returning only what a board needs: the same run

@@ -129,3 +129,34 @@ def test_commands_at_unaligned_cycles_with_speculation_and_faults():
     a, b = drive(1), drive(2)
     assert_same(a, b)
     assert np.count_nonzero(a.frame_fault) >= 8
+
+
+@pytest.mark.parametrize("profile", ["paper", "harsh"])
+def test_gyro_bytes_rendered_ahead_are_taken_back_by_faults_and_commands(profile):
+    """1 ms windows (the world computes ahead, and renders the frames of a quiet gyro ahead of
+    the hand-out) against one window from event to event: every fault kind, a stuck sequence
+    right after frames rendered ahead, and commands that recompute the frames."""
+    events = [
+        (30 * MS, "stuck", 2), (31 * MS, "crc", 1), (95 * MS + 5, "drop", 2),
+        (140 * MS, "command", 0), (150 * MS + 7, "stuck", 3), (260 * MS, "stop", 0),
+        (300 * MS, "resume", 0), (420 * MS + 1, "status", 2), (500 * MS, "release", 0),
+    ]  # fmt: skip
+
+    def drive(window: int | None) -> WorldChunk:
+        w = World("square", profile, seed=5)
+        chunks = []
+        for at, kind, count in events:
+            while w.cycle < at:
+                chunks.append(w.advance(at if window is None else min(at, w.cycle + window)))
+            if kind == "command":
+                w.command(0.2, 0.0, 0.3)
+            elif kind == "release":
+                w.command(0.0, 0.0, 0.0)
+            else:
+                w.inject_gyro_fault(kind, count)
+        chunks.append(w.advance(700 * MS))
+        return WorldChunk.concatenate(chunks)
+
+    fine, coarse = drive(MS), drive(None)
+    assert_same(fine, coarse)
+    assert np.count_nonzero(fine.frame_fault) >= 40  # the stop alone silences 40 frames
