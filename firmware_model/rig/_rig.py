@@ -49,6 +49,7 @@ from firmware_model.rig._board_frame import POINTS
 from firmware_model.rig._errors import RigError
 from firmware_model.rig._factory import factory_flash_image, factory_values
 from firmware_model.rig._output import RigOutput, RigStats, Truth, merge_stats
+from firmware_model.rig._queue import TruthQueue
 from firmware_model.rig._remote import RemoteWorld
 from firmware_model.rig._setup import (
     DEFAULT_CALIBRATION,
@@ -214,8 +215,8 @@ class Rig:
         self._b_val: U8 = _EMPTY_U8
         self._b_given = 0
         self._levels = 0
-        self._truth: list[Truth] = []
-        self._last_truth: Truth | None = None
+        self._truth = TruthQueue()
+        self._last_truth: Truth | None = None  # the last truth handed out (not empty)
         # Outputs of the current advance() call.
         self._out_cyc: list[I64] = []
         self._out_data: list[bytes] = []
@@ -353,17 +354,8 @@ class Rig:
             self._b_cyc = np.concatenate((self._b_cyc, c.gyro_cycle))
             self._b_val = np.concatenate((self._b_val, c.gyro_value))
         if c.truth_cycle.size:
-            self._truth.append(
-                Truth(
-                    c.truth_cycle,
-                    c.truth_x_c_m,
-                    c.truth_y_c_m,
-                    c.truth_x_r_m,
-                    c.truth_y_r_m,
-                    c.truth_heading_rad,
-                    rows,
-                )
-            )
+            truth = (c.truth_cycle, c.truth_x_c_m, c.truth_y_c_m, c.truth_x_r_m, c.truth_y_r_m)
+            self._truth.append((*truth, c.truth_heading_rad), rows)
 
     def _take_edges(self, cyc: I64, line: U8, lvl: U8, horizon: int) -> None:
         """Append the world's edges from ``_e_horizon`` on (``cyc`` holds every edge before
@@ -447,23 +439,9 @@ class Rig:
         data = b"".join(self._out_data)
         can = self._out_can
         self._out_cyc, self._out_data, self._out_can = [], [], []
-        parts = self._truth
-        out: list[Truth] = []
-        for i, part in enumerate(parts):
-            n = len(part)
-            k = n if int(part.cycle[-1]) < end else int(part.cycle.searchsorted(end, "left"))
-            if k == n:
-                out.append(part)
-                continue
-            if k:
-                out.append(part.select(0, k))
-            self._truth = [part.select(k, n) if k else part, *parts[i + 1 :]]
-            break
-        else:
-            self._truth = []
-        truth = out[0] if len(out) == 1 else Truth.concatenate(out)
-        if out:
-            self._last_truth = truth.select(len(truth) - 1, len(truth))
+        truth = self._truth.take(end)
+        if len(truth):
+            self._last_truth = truth
         return RigOutput(start, end, cyc, data, can, truth)
 
     # --------------------------------------------------------------------- power
@@ -736,7 +714,8 @@ class Rig:
     # -------------------------------------------------------------- accessors
     def truth_now(self) -> Truth:
         """The last ground-truth sample handed out (at or before :attr:`now`)."""
-        return self._last_truth if self._last_truth is not None else Truth.empty()
+        last = self._last_truth
+        return Truth.empty() if last is None else last.select(len(last) - 1, len(last))
 
     def stats(self) -> RigStats:
         """MCU statistics of the whole run (every power-up)."""
