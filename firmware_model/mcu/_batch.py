@@ -57,7 +57,7 @@ from firmware_model.mcu._schedule import schedule_one_level
 from firmware_model.mcu._trace import TraceKind
 
 if TYPE_CHECKING:
-    from firmware_model.mcu._gpio import Exti, Gpio
+    from firmware_model.mcu._gpio import Exti
 
 I64 = NDArray[np.int64]
 
@@ -116,7 +116,7 @@ class ExtiBatchPrefix(ExtiBatchHandler, Protocol):
 
 
 class ExtiBatchPath:
-    """The fast path bound to one MCU's core, EXTI and GPIO."""
+    """The fast path bound to one MCU's core and EXTI (which reads the GPIO for it)."""
 
     #: Fewest edges worth a pass (fewer go through the scalar kernel). A pass costs a few
     #: microseconds of Python, less than one scalar edge, so one edge is worth it.
@@ -130,10 +130,9 @@ class ExtiBatchPath:
     min_plan_edges = 64
     plan_growth = 2
 
-    def __init__(self, core: Core, exti: Exti, gpio: Gpio) -> None:
+    def __init__(self, core: Core, exti: Exti) -> None:
         self._core = core
         self._exti = exti
-        self._gpio = gpio
         self._guess = np.ones(16, np.int64)  # each line's last cost
         self._vectors = exti.line_vectors
         self._line_exc = np.asarray(self._vectors, np.int64)
@@ -406,7 +405,7 @@ class ExtiBatchPath:
         prefix = self._prefix
         for rnd in range(self.max_rounds):
             plan = _Plan(key, ptr, cap, r, lines, exc, guess, obj, prefix)
-            plan.inv_idr = self._idr_at(plan.inv_start)
+            plan.inv_idr = self._exti.idr_read_by(ptr + plan.inv_edge, plan.inv_start)
             if not prefix:
                 break
             costs = self._speculate(plan, 0, obj)
@@ -465,10 +464,6 @@ class ExtiBatchPath:
         self._carry = (plan.base + a, guess)
         return False
 
-    def _idr_at(self, starts: I64) -> I64:
-        """IDR read at each start."""
-        return self._gpio.idr_at(starts)
-
     def _remember(self, lines: I64, costs: I64) -> None:
         """Each line's last cost becomes its next guess."""
         if not lines.size:
@@ -503,52 +498,43 @@ class ExtiBatchPath:
         self._retired = []
         lines_l: list[I64] = []
         cost_l: list[I64] = []
-        cl_l: list[tuple[Any, ...]] = []
-        starts: list[int] = []
-        stops: list[int] = []
-        eo = 0
+        cl_l: list[tuple[I64, NDArray[np.bool_], I64, I64, I64]] = []
         for plan, ranges in items:
             for a, b, _ia, _ib in ranges:
-                starts.append(eo + a)
-                stops.append(eo + b)
-            lines_l.append(plan.lines)
-            cost_l.append(plan.guess)
+                lines_l.append(plan.lines[a:b])
+                cost_l.append(plan.guess[a:b])
             sched = plan.sched
             if sched.lost is not None:
-                c = sched.clustered_edges
+                c = _served_of(sched.clustered_edges, ranges)
                 cl_l.append(
                     (
-                        c + eo,
+                        plan.lines[c],
                         sched.lost[c],
+                        plan.guess[c],
                         sched.start[c] - plan.r[c],
                         sched.ovh_in[c] + sched.ovh_out[c],
                     )
                 )
-            eo += plan.r.size
-        lines = np.concatenate(lines_l)
-        served = _mask(np.asarray(starts, np.int64), np.asarray(stops, np.int64), eo)
-        ls = lines[served]
+        ls = np.concatenate(lines_l)
         count = np.bincount(ls, minlength=16)  # requests (lost ones taken off below)
-        body = np.bincount(ls, weights=np.concatenate(cost_l)[served], minlength=16)
+        body = np.bincount(ls, weights=np.concatenate(cost_l), minlength=16)
         lat_sum = count * ENTRY_CYCLES
         ovh_sum = count * _SOLO
         lo = np.where(count > 0, ENTRY_CYCLES, NEVER)
         hi = np.where(count > 0, ENTRY_CYCLES, -1)
         n_lost = None
         if cl_l:
-            c = np.concatenate([x[0] for x in cl_l])
-            keep = served[c]
-            c = c[keep]
-            lost = np.concatenate([x[1] for x in cl_l])[keep]
-            lc = lines[c]
+            lc = np.concatenate([x[0] for x in cl_l])
+            lost = np.concatenate([x[1] for x in cl_l])
             if lost.any():
                 n_lost = np.bincount(lc[lost], minlength=16)
                 count -= n_lost
-                body -= np.bincount(lc[lost], weights=np.concatenate(cost_l)[c[lost]], minlength=16)
+                cost = np.concatenate([x[2] for x in cl_l])
+                body -= np.bincount(lc[lost], weights=cost[lost], minlength=16)
             run = ~lost
+            lat = np.concatenate([x[3] for x in cl_l])[run]
+            ovh = np.concatenate([x[4] for x in cl_l])[run]
             lc = lc[run]
-            lat = np.concatenate([x[2] for x in cl_l])[keep][run]
-            ovh = np.concatenate([x[3] for x in cl_l])[keep][run]
             n_cl = np.bincount(lc, minlength=16)
             solo = count - n_cl  # handled runs outside clusters: latency 12, overhead 22
             lat_sum = solo * ENTRY_CYCLES + np.bincount(lc, weights=lat, minlength=16)
@@ -612,10 +598,16 @@ class ExtiBatchPath:
         self._core.trace.extend(rec for *_k, rec in recs)
 
 
-def _mask(starts: I64, stops: I64, n: int) -> NDArray[np.bool_]:
-    """Boolean mask of the union of the disjoint, sorted ranges ``starts[i] .. stops[i]-1``."""
-    d = np.bincount(starts, minlength=n + 1) - np.bincount(stops, minlength=n + 1)
-    return np.cumsum(d[:n]) > 0
+def _served_of(edges: I64, ranges: list[tuple[int, int, int, int]]) -> I64:
+    """The ``edges`` (sorted indices) that lie in one of the served ``ranges`` (disjoint, in
+    order: edges ``a .. b-1`` of each ``(a, b, ia, ib)``)."""
+    if len(ranges) == 1:
+        a, b = ranges[0][0], ranges[0][1]
+        return edges[int(edges.searchsorted(a)) : int(edges.searchsorted(b))]
+    bounds = np.array([(a, b) for a, b, _ia, _ib in ranges], np.int64)
+    k = bounds[:, 0].searchsorted(edges, "right") - 1  # the last range starting at or before
+    inside = (k >= 0) & (edges < bounds[np.maximum(k, 0), 1])
+    return edges[inside]
 
 
 class _Plan:

@@ -210,9 +210,25 @@ class Gpio:
         k = int(self._cyc.searchsorted(self._core.now))
         return int(self._idr[k - 1]) if k > 0 else self._base_idr
 
-    def idr_at(self, cycles: NDArray[np.int64]) -> NDArray[np.int64]:
-        """IDR seen by reads at each of ``cycles`` (all >= the oldest buffered edge)."""
-        k = np.searchsorted(self._cyc, cycles, "left")
+    def idr_at(
+        self, cycles: NDArray[np.int64], after: NDArray[np.int64] | None = None
+    ) -> NDArray[np.int64]:
+        """IDR seen by reads at each of ``cycles`` (all >= the oldest buffered edge).
+
+        ``after[i]``, when given, is the index of a buffered edge such that every edge before
+        it is earlier than ``cycles[i]`` (a read by the handler of edge ``after[i] - 1``): the
+        search starts there, and most reads (no edge between the handler's own and its start)
+        need none.
+        """
+        cyc = self._cyc
+        if after is None:
+            k = np.searchsorted(cyc, cycles, "left")
+        else:
+            k = after.copy()
+            n = cyc.size
+            behind = (k < n) & (cyc[np.minimum(k, n - 1)] < cycles)  # a later edge is earlier
+            if behind.any():
+                k[behind] = np.searchsorted(cyc, cycles[behind], "left")
         out = self._idr[np.maximum(k - 1, 0)] if self._idr.size else np.zeros(k.size, np.int64)
         return np.where(k > 0, out, self._base_idr)
 
@@ -239,6 +255,7 @@ class Exti:
             self._exc_lines[exc] = self._exc_lines.get(exc, 0) | (1 << n)
         self._tcyc: NDArray[np.int64] = np.zeros(0, np.int64)
         self._tline: NDArray[np.int64] = np.zeros(0, np.int64)
+        self._tpin: NDArray[np.int64] = np.zeros(0, np.int64)  # index of each in the GPIO edges
         self._tptr = 0
         self.next_cycle = NEVER
         self._lost_edges = [0] * N_PINS
@@ -344,6 +361,7 @@ class Exti:
         if not self._imr:  # no line unmasked (e.g. encoders counted by timers): no events
             self._tcyc = np.zeros(0, np.int64)
             self._tline = np.zeros(0, np.int64)
+            self._tpin = np.zeros(0, np.int64)
             self._tptr = 0
             self.next_cycle = NEVER
             return
@@ -352,6 +370,7 @@ class Exti:
         trig = k0 + np.flatnonzero((sel >> g._line[k0:]) & 1)
         self._tcyc = g._cyc[trig]
         self._tline = g._line[trig].astype(np.int64)
+        self._tpin = trig
         self._tptr = 0
         self.next_cycle = int(self._tcyc[0]) if self._tcyc.size else NEVER
 
@@ -369,6 +388,13 @@ class Exti:
     def triggers(self, start: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Cycles and lines of the trigger edges from index ``start`` on (views, read-only)."""
         return self._tcyc[start:], self._tline[start:]
+
+    def idr_read_by(
+        self, triggers: NDArray[np.int64], cycles: NDArray[np.int64]
+    ) -> NDArray[np.int64]:
+        """GPIO IDR read at each of ``cycles`` by the handler of trigger edge ``triggers[i]``
+        (an index in the current trigger stream; each read comes after its edge)."""
+        return self._gpio.idr_at(cycles, self._tpin[triggers] + 1)
 
     def seek(self, index: int) -> None:
         """The trigger edges before ``index`` were served (by a fast path)."""

@@ -167,7 +167,7 @@ class Mcu:
         self.cpu = Cpu(core)
         self.gpio = Gpio(core)
         self.exti = Exti(core, self.gpio)
-        self.exti.batch_path = ExtiBatchPath(core, self.exti, self.gpio)
+        self.exti.batch_path = ExtiBatchPath(core, self.exti)
         core.flushers.append(self.exti.batch_path.flush)
         core.pins = self.exti
         clk = cfg.clock
