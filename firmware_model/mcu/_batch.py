@@ -155,15 +155,9 @@ class ExtiBatchPath:
         self.fallbacks = 0
 
     # ------------------------------------------------------------- configuration
-    def _line_table(self) -> tuple[NDArray[np.bool_], Any, int]:
-        """Which lines can be batched now, their common batch object and priority."""
-        core = self._core
-        if core.version != self._table_version:
-            self._table = self._build_table()
-            self._table_version = core.version
-        return self._table
-
     def _build_table(self) -> tuple[NDArray[np.bool_], Any, int]:
+        """Which lines can be batched now, their common batch object and priority (kept until
+        the NVIC configuration changes: ``Core.version``)."""
         core = self._core
         ok = np.zeros(16, bool)
         obj = None
@@ -194,14 +188,18 @@ class ExtiBatchPath:
         exti = self._exti
         if exti.pr:
             return False
-        ok, obj, prio = self._line_table()
+        core = self._core
+        if core.version != self._table_version:
+            self._table = self._build_table()
+            self._table_version = core.version
+        ok, obj, prio = self._table
         if obj is None:
             return False
-        core = self._core
-        if not core.may_batch():
-            return False
         frame = core.running()  # (exception, priority) of the body served in, or None
-        if frame is not None and frame[1] <= prio:
+        if frame is None:
+            if not core.may_batch():
+                return False
+        elif frame[1] <= prio:
             return False
         key = (core.version, exti.rebuilds)
         th = heap_next
@@ -211,22 +209,11 @@ class ExtiBatchPath:
             ptr = exti.cursor
             plan = self._plan
             if (
-                plan is not None
-                and plan.key == key
-                and ptr - plan.base == plan.cur_k
-                and plan.cur_p < plan.limit_p
-                and plan.spec_ok
-                and self._verify
-                and plan.cur_ia == plan.served
-                and obj.intact(plan.served - plan.spec_base)
-            ):
-                self._verify = False  # handler code ran, but left the batch object as it was
-            if not (
-                plan is not None
-                and plan.key == key
-                and ptr - plan.base == plan.cur_k
-                and plan.cur_p < plan.limit_p
-                and (not plan.prefix or (plan.spec_ok and not self._verify))
+                plan is None
+                or plan.key != key
+                or ptr - plan.base != plan.cur_k
+                or plan.cur_p >= plan.limit_p
+                or (plan.prefix and not self._speculation_holds(plan, obj))
             ):
                 plan = self._plan_for(ptr, ok, obj)
                 if plan is None:
@@ -268,6 +255,17 @@ class ExtiBatchPath:
             if (core.version, exti.rebuilds) != key or exti.pr:
                 return True
             th = core.next_event_cycle()
+
+    def _speculation_holds(self, plan: _Plan, obj: Any) -> bool:
+        """Whether the speculation of a prefix plan still describes the batch object (handler
+        code that ran since it was last advanced may have changed it)."""
+        if not plan.spec_ok:
+            return False
+        if self._verify:
+            if plan.cur_ia != plan.served or not obj.intact(plan.served - plan.spec_base):
+                return False
+            self._verify = False  # handler code ran, but left the batch object as it was
+        return True
 
     def _serve(self, plan: _Plan, pb: int, b: int, obj: Any, frame: tuple[int, int] | None) -> bool:
         """Serve periods ``cur_p .. pb-1`` of ``plan`` (edges up to ``b``); False if the
