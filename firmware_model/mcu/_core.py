@@ -328,8 +328,7 @@ class Core:
         if frame.deferred is None:
             self._cpu_next = t + cost
         else:
-            self._resolve_deferred(frame)
-            self._cpu_next = t + self._next_checkpoint(frame)
+            self._cpu_next = t + self._resolve_deferred(frame)
 
     def _target_vanished(self, t: int, exc: int, req: int | None) -> None:
         """The entry completed but its interrupt was cleared or disabled meanwhile (only
@@ -341,16 +340,21 @@ class Core:
         self._cpu_next = t + EXIT_CYCLES
         self._dirty = True
 
-    def _resolve_deferred(self, frame: _Frame) -> None:
+    def _resolve_deferred(self, frame: _Frame) -> int:
+        """Give the deferred writes of a handler that just returned its cost their body
+        offsets (``at_end``: the cost) in order; returns the body cycles to the first."""
         deferred = frame.deferred
         assert deferred is not None
-        if len(deferred) == 1:
+        if len(deferred) == 1:  # the common case: one write (an ``at_end`` kick)
             offset, seq, fn = deferred[0]
-            deferred[0] = (self._check_offset(frame, offset), seq, fn)
-            return
+            if offset < 0 or offset > frame.cost:
+                offset = self._check_offset(frame, offset)
+                deferred[0] = (offset, seq, fn)
+            return offset
         frame.deferred = sorted(
             (self._check_offset(frame, offset), seq, fn) for offset, seq, fn in deferred
         )
+        return frame.deferred[0][0]
 
     @staticmethod
     def _next_checkpoint(frame: _Frame) -> int:
@@ -401,15 +405,6 @@ class Core:
                 self.trace.append((t, _SLEEP, 0))
         if self._pending:
             self._dirty = True
-
-    def _cpu_step(self, t: int) -> None:
-        phase = self._phase
-        if phase == ENTRY:
-            self._start(t)
-        elif phase == BODY:
-            self._body_step(t)
-        else:  # EXIT
-            self._exit_done(t)
 
     def _evaluate(self, t: int) -> None:
         """The NVIC decision at the end of cycle ``t``."""
@@ -530,7 +525,13 @@ class Core:
                 continue
             self.now = t
             if tc == t:
-                self._cpu_step(t)
+                phase = self._phase
+                if phase == ENTRY:
+                    self._start(t)
+                elif phase == BODY:
+                    self._body_step(t)
+                else:  # EXIT
+                    self._exit_done(t)
                 if stop_on_sleep and self._phase == IDLE:
                     return t
             if pins is not None and pins.next_cycle == t:
