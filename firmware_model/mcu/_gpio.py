@@ -366,11 +366,19 @@ class Exti:
             self.next_cycle = NEVER
             return
         k0 = int(np.searchsorted(g._cyc, from_cycle, "left"))
-        sel = self._imr & np.where(g._lvl[k0:] == 1, self._rtsr, self._ftsr)
-        trig = k0 + np.flatnonzero((sel >> g._line[k0:]) & 1)
-        self._tcyc = g._cyc[trig]
-        self._tline = g._line[trig].astype(np.int64)
-        self._tpin = trig
+        line = g._line[k0:]
+        both = self._imr & self._rtsr & self._ftsr  # lines whose every edge triggers
+        pins = np.flatnonzero(np.bincount(line, minlength=N_PINS))
+        if not int(np.bitwise_or.reduce(1 << pins)) & ~both:  # (the encoders' common case)
+            self._tcyc = g._cyc[k0:]
+            self._tline = line.astype(np.int64)
+            self._tpin = np.arange(k0, g._cyc.size, dtype=np.int64)
+        else:
+            sel = self._imr & np.where(g._lvl[k0:] == 1, self._rtsr, self._ftsr)
+            trig = k0 + np.flatnonzero((sel >> line) & 1)
+            self._tcyc = g._cyc[trig]
+            self._tline = g._line[trig].astype(np.int64)
+            self._tpin = trig
         self._tptr = 0
         self.next_cycle = int(self._tcyc[0]) if self._tcyc.size else NEVER
 
