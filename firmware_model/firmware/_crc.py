@@ -44,3 +44,7 @@ def crc32_mpeg2(data: Iterable[int], crc: int = INIT) -> int:
 #: The same CRC (initial register 0xFFFFFFFF) computed by crcmod's C extension: the model's
 #: speed-up for whole frames; the C port uses :func:`crc32_mpeg2`'s table loop or the CRC unit.
 crc32_mpeg2_fast = crcmod.predefined.mkCrcFun("crc-32-mpeg")
+
+#: The same register update from any register ``crc``: the byte path's table steps over a run
+#: of bytes at once (the chunk path inside a frame), by the same C extension.
+crc32_mpeg2_run = crcmod.predefined.mkCrcFun("crc-32-mpeg")

@@ -27,11 +27,18 @@ The yaw axis is the gyro's z axis (mounted up, CCW positive) unless configured o
 from __future__ import annotations
 
 import enum
+import struct
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 from firmware_model.firmware import _costs
-from firmware_model.firmware._crc import INIT, TABLE, crc32_mpeg2, crc32_mpeg2_fast
+from firmware_model.firmware._crc import (
+    INIT,
+    TABLE,
+    crc32_mpeg2,
+    crc32_mpeg2_fast,
+    crc32_mpeg2_run,
+)
 from firmware_model.firmware._qformat import f32_to_ba64
 from protocol.catalogue import StatusFlag
 
@@ -39,6 +46,12 @@ HEADER = b"\xfe\x81\xff\x55"
 FRAME_SIZE = 36
 CRC_SPAN = 32
 _CRC_AFTER_HEADER = crc32_mpeg2(HEADER, INIT)
+#: A whole frame's fields: header, the six float32 words, status, sequence, temperature, CRC.
+_FIELDS = struct.Struct(">4s6IBBhI")
+_F_STATUS, _F_SEQ, _F_CRC = 7, 8, 10
+#: The exponent bits of a float32 word: all ones is NaN or Inf.
+_EXP_ONES = 0x7F800000
+_FRAME_CHECK = _costs.FRAME_CHECK.cycles
 
 _FRAME_BAD = int(StatusFlag.GYRO_FRAME_BAD)
 #: Cycles of each refusing path of the 36th byte beyond FRAME_CHECK (measured, ``_costs``).
@@ -185,7 +198,7 @@ class GyroReceiver:
         if yaw_axis not in (0, 1, 2):
             raise ValueError(f"yaw_axis must be 0, 1 or 2, got {yaw_axis!r}")
         self._sink = sink
-        self._yaw_at = 4 + 4 * yaw_axis
+        self._yaw_field = 1 + yaw_axis  # in _FIELDS
         self._yaw_bit = 1 << yaw_axis
         self._buf = bytearray(FRAME_SIZE)
         self._n = 0
@@ -240,6 +253,8 @@ class GyroReceiver:
         at once, and a whole frame that starts where the parser is hunting, with the right CRC,
         is taken in one piece (:func:`crc32_mpeg2_fast` for its CRC); every other byte goes
         through the byte path. The cycles are the C's for each of these steps (``_costs``).
+        The bytes inside a frame (after its header) are taken here in one run
+        (:meth:`_collect`), with the cycles and state their bytes one by one would give.
         """
         data = bytes(data)
         extra = 0
@@ -258,19 +273,24 @@ class GyroReceiver:
                     self._hunted += k
                     self.counters.bytes_discarded += k
                     i = j
-                if n - i >= FRAME_SIZE and data[i : i + 4] == HEADER:
-                    crc = crc32_mpeg2_fast(data[i : i + CRC_SPAN])
-                    if crc == _word(data, i + CRC_SPAN):
-                        self._buf[:] = data[i : i + FRAME_SIZE]
-                        self._crc = crc
+                if n - i >= FRAME_SIZE and data.startswith(HEADER, i):
+                    fields = _FIELDS.unpack_from(data, i)
+                    if crc32_mpeg2_fast(data[i : i + CRC_SPAN]) == fields[_F_CRC]:
                         self._hunted += 4
-                        extra += _costs.FRAME_CHECK.cycles + self._complete()
+                        extra += _FRAME_CHECK + self._check(data[i : i + FRAME_SIZE], fields)
                         whole += 1
                         i += FRAME_SIZE
                         continue
                     misses += 1
                 if i >= n:
                     break
+            elif self._n >= 4:
+                # Inside a frame every byte is RX_COLLECT: the bytes up to its end at once.
+                k = min(FRAME_SIZE - self._n, n - i)
+                extra += self._collect(data, i, k) + k * _RX_COLLECT
+                by_byte += k
+                i += k
+                continue
             hunted = self._hunted
             extra += consume(data[i])
             extra += _RX_HUNT if self._hunted != hunted else _RX_COLLECT
@@ -317,6 +337,21 @@ class GyroReceiver:
             return 0
         return _costs.FRAME_CHECK.cycles + self._complete()
 
+    def _collect(self, data: bytes, at: int, k: int) -> int:
+        """What :meth:`_consume` does with ``data[at : at + k]`` inside a frame (after its
+        header, up to its end): the bytes into the buffer, those before the CRC field into
+        the CRC register; the 36th byte's frame-level cycles when it is among them."""
+        n = self._n
+        self._buf[n : n + k] = data[at : at + k]
+        crc_bytes = min(n + k, CRC_SPAN) - n
+        if crc_bytes > 0:
+            self._crc = crc32_mpeg2_run(data[at : at + crc_bytes], self._crc)
+        n += k
+        if n < FRAME_SIZE:
+            self._n = n
+            return 0
+        return _FRAME_CHECK + self._complete()
+
     @property
     def last_frame(self) -> GyroFrame | None:
         """The last CRC-valid frame (accepted or refused), or ``None``."""
@@ -324,33 +359,39 @@ class GyroReceiver:
         return None if raw is None else decode_frame(raw)
 
     def _complete(self) -> int:
+        """The 36th byte of the byte path: the CRC, then :meth:`_check`; cycles beyond it."""
         buf = self._buf
         if _word(buf, 32) != self._crc:
             return self._refuse(FrameFault.CRC, _REFUSE["crc"]) + self._resync()
-        self._n = 0
         raw = bytes(buf)
+        return self._check(raw, _FIELDS.unpack(raw))
+
+    def _check(self, raw: bytes, fields: tuple[int, ...]) -> int:
+        """Take a CRC-valid frame (its bytes and :data:`_FIELDS`): refuse it or hand its yaw
+        delta to the sink; returns the cycles beyond FRAME_CHECK."""
+        self._n = 0
         self._last_raw = raw  # decoded when asked for (last_frame)
-        status = raw[28]
-        seq = raw[29]
+        status = fields[_F_STATUS]
+        seq = fields[_F_SEQ]
         if status & 0x88 or seq & 0x80:
             return self._refuse(FrameFault.FORMAT, _REFUSE["format"])
         if seq == self._last_seq:
             return self._refuse(FrameFault.STUCK, _REFUSE["stuck"])
         self._advance_seq(seq)
-        # An exponent of all ones (NaN/Inf) in any of the six float words (bytes 4..27).
+        # An exponent of all ones (NaN/Inf) in any of the six float words.
         if (
-            (raw[4] & 0x7F == 0x7F and raw[5] & 0x80)
-            or (raw[8] & 0x7F == 0x7F and raw[9] & 0x80)
-            or (raw[12] & 0x7F == 0x7F and raw[13] & 0x80)
-            or (raw[16] & 0x7F == 0x7F and raw[17] & 0x80)
-            or (raw[20] & 0x7F == 0x7F and raw[21] & 0x80)
-            or (raw[24] & 0x7F == 0x7F and raw[25] & 0x80)
+            fields[1] & _EXP_ONES == _EXP_ONES
+            or fields[2] & _EXP_ONES == _EXP_ONES
+            or fields[3] & _EXP_ONES == _EXP_ONES
+            or fields[4] & _EXP_ONES == _EXP_ONES
+            or fields[5] & _EXP_ONES == _EXP_ONES
+            or fields[6] & _EXP_ONES == _EXP_ONES
         ):
             return self._refuse(FrameFault.VALUE, _REFUSE["nan"])
         self.status_fault = not status & self._yaw_bit
         if self.status_fault:
             return self._refuse(FrameFault.STATUS, _REFUSE["status"])
-        delta = f32_to_ba64(_word(buf, self._yaw_at))
+        delta = f32_to_ba64(fields[self._yaw_field])
         if delta is None:
             return self._refuse(FrameFault.VALUE, _REFUSE["range"])
         self.counters.frames_ok += 1

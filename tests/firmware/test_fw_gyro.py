@@ -22,6 +22,7 @@ from firmware_model.firmware import (
     f32_to_ba64,
 )
 from firmware_model.firmware import _costs as costs
+from firmware_model.firmware._crc import crc32_mpeg2_run
 from firmware_model.firmware._gyro import HEADER
 from protocol.catalogue import StatusFlag
 
@@ -52,6 +53,11 @@ class _Sink:
 @given(st.binary(max_size=300))
 def test_crc_matches_crcmod(data: bytes) -> None:
     assert crc32_mpeg2(data) == CRCMOD(data)
+
+
+@given(st.binary(max_size=40), st.integers(0, 2**32 - 1))
+def test_crc_run_continues_any_register(data: bytes, register: int) -> None:
+    assert crc32_mpeg2_run(data, register) == crc32_mpeg2(data, register)
 
 
 def test_crc_check_value() -> None:
@@ -127,6 +133,43 @@ def test_chunked_equals_bytewise(cuts: list[int], seed: int) -> None:
         b.feed_chunk(stream[pos : pos + cut])
         pos += cut
     b.feed_chunk(stream[pos:])
+    assert a_sink.deltas == b_sink.deltas
+    assert a.counters == b.counters
+
+
+class _ByteInsideFrames(GyroReceiver):
+    """The chunk path with the bytes inside a frame taken one by one (as before the bulk
+    collect): the reference the bulk collect is compared with."""
+
+    def _collect(self, data: bytes, at: int, k: int) -> int:
+        return sum(self._consume(byte) for byte in data[at : at + k])
+
+
+@fuzz(60)
+@given(st.lists(st.integers(1, 50), min_size=1, max_size=80), st.integers(0, 2**32))
+def test_bulk_collect_costs_what_the_byte_path_costs(cuts: list[int], seed: int) -> None:
+    """Inside a frame the chunk path takes the bytes at once: the same cycles, the same
+    chunk terms, deltas and counters per chunk as bytes taken one by one (the C core's loop)."""
+    rng = random.Random(seed)
+    parts = []
+    for s in range(20):
+        parts.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 5))))
+        f = bytearray(_frame(s, rng.uniform(-0.01, 0.01)))
+        if rng.random() < 0.2:
+            f[rng.randrange(36)] ^= 1 << rng.randrange(8)
+        if rng.random() < 0.1:
+            f = f[: rng.randrange(36)] + HEADER + f  # a false start inside a frame
+        parts.append(bytes(f))
+    stream = b"".join(parts)
+    a_sink, b_sink = _Sink(), _Sink()
+    a, b = _ByteInsideFrames(a_sink), GyroReceiver(b_sink)
+    pos = 0
+    for cut in [*cuts, len(stream)]:
+        chunk = stream[pos : pos + cut]
+        pos += cut
+        assert a.feed_chunk(chunk) == b.feed_chunk(chunk)
+        assert a.chunk_terms == b.chunk_terms
+        assert a.buffered == b.buffered
     assert a_sink.deltas == b_sink.deltas
     assert a.counters == b.counters
 
