@@ -94,9 +94,9 @@ from firmware_model.firmware._wire import (
     can_raw_counts,
     can_velocity,
     frame,
-    pose_payload,
-    raw_payload,
-    velocity_payload,
+    pose_frame,
+    raw_frame,
+    velocity_frame,
 )
 from firmware_model.mcu import (
     CR1_RE,
@@ -171,13 +171,11 @@ _LATCH_TIMER = int(TICK.latch_timer)
 _STREAM_BASE = int(TICK.status) + int(TICK.enc_faults) + int(TICK.room_check)
 _KICK = int(TX.kick)
 _CLEAR_LATCHED = int(TICK.clear_latched)
+_POSE_FRAME_COST = _FRAME_COST[POSE.type_id]
+#: A value streamed as int32 that sits at one of these was clamped to it (SSAT #32).
+_I32_LIMITS = (INT32_MAX, INT32_MIN)
 _VELOCITY = int(StreamContent.VELOCITY)
 _RAW = int(StreamContent.RAW)
-
-
-def _clamped_i32(value: int) -> bool:
-    """Whether a value streamed as int32 sits at a limit it was clamped to (SSAT #32)."""
-    return value in (INT32_MAX, INT32_MIN)
 
 
 def _clamped_mm(value_um: int) -> bool:
@@ -510,114 +508,125 @@ class Firmware:
 
     def _stream(self, t_us: int) -> int:
         """Schedule one pose (and its velocity / raw) for ``t_us``; cycles."""
-        counters = self.counters
         status = self.status_word()
-        cycles = _STREAM_BASE
         seq = self.pose_seq & MASK32
         self.pose_seq += 1
-        counters.poses_scheduled += 1
-        core = self.core
-        pose = core.pose_raw()
-        content = self._stream_content
-        t32 = t_us & MASK32
-        v = core.velocity_raw() if content & _VELOCITY else None
-        if _clamped_i32(pose.x_um) or _clamped_i32(pose.y_um):
+        self.counters.poses_scheduled += 1
+        x_um, y_um, heading = self.core.pose_raw()
+        if x_um in _I32_LIMITS or y_um in _I32_LIMITS:  # clamped to int32 (SSAT #32)
             status |= _CLAMPED
+        pose = (seq, t_us & MASK32, status, x_um, y_um, heading)
         if self.options.link is Link.SERIAL:
-            if v is not None and (
-                _clamped_i32(v.vx_umps) or _clamped_i32(v.vy_umps) or _clamped_i32(v.omega_uradps)
-            ):
-                status |= _CLAMPED
-            fseq = self._tx_seq[Link.SERIAL]
-            parts = [
-                frame(
-                    POSE.type_id,
-                    pose_payload(seq, t32, status, pose.x_um, pose.y_um, pose.heading_ba32),
-                    fseq,
-                )
-            ]
-            cycles += _FRAME_COST[POSE.type_id]
-            if v is not None:
-                fseq += 1
-                parts.append(
-                    frame(
-                        VELOCITY.type_id,
-                        velocity_payload(seq, v.vx_umps, v.vy_umps, v.omega_uradps),
-                        fseq,
-                    )
-                )
-                cycles += _FRAME_COST[VELOCITY.type_id]
-            if content & _RAW:
-                r = core.raw_totals()
-                ill = self._illegal_counts()
-                fseq += 1
-                parts.append(
-                    frame(
-                        RAW.type_id,
-                        raw_payload(
-                            seq,
-                            r.count_x,
-                            r.count_y,
-                            r.gyro_sum_ba32,
-                            self.rx.counters.frames_ok & MASK16,
-                            self.rx.counters.frames_bad & MASK16,
-                            (ill[0] + ill[1]) & MASK16,
-                        ),
-                        fseq,
-                    )
-                )
-                cycles += _FRAME_COST[RAW.type_id]
-            tx = self.serial_tx
-            if not tx.put(parts[0] if len(parts) == 1 else b"".join(parts), reply=False):
-                return cycles + self._dropped()
-            self._tx_seq[Link.SERIAL] = (fseq + 1) & 0xFF
-            tx.counters.frames += len(parts)
-            self.mcu.cpu.at_end(tx.kick)
-            cycles += _KICK
+            cycles, queued = self._stream_serial(pose)
         else:
-            base = self.can_base_id
-            rest: list[CanFrame] = []
-            if v is not None:
-                if _clamped_mm(v.vx_umps) or _clamped_mm(v.vy_umps) or _clamped_mm(v.omega_uradps):
-                    status |= _CLAMPED
-                rest.append(
-                    CanFrame(
-                        base + OFF_VELOCITY,
-                        can_velocity(seq, v.vx_umps, v.vy_umps, v.omega_uradps),
-                    )
-                )
-            if content & _RAW:
-                r = core.raw_totals()
-                enc_data, gyro_data = can_raw(seq, r.count_x, r.count_y, r.gyro_sum_ba32)
-                rest.append(CanFrame(base + OFF_RAW_ENC, enc_data))
-                rest.append(CanFrame(base + OFF_RAW_GYRO, gyro_data))
-                ill = self._illegal_counts()
-                counts = can_raw_counts(
+            cycles, queued = self._stream_can(pose)
+        if not queued:
+            return _STREAM_BASE + cycles + self._dropped()
+        self.counters.poses_queued += 1
+        self._clear_latched()
+        return _STREAM_BASE + cycles + _CLEAR_LATCHED
+
+    def _stream_serial(self, pose: tuple[int, int, int, int, int, int]) -> tuple[int, bool]:
+        """The group's frames into the serial ring, the TX DMA started at the end of the
+        tick: (cycles, whether the group was queued). ``pose``: pose_seq, t_us (32 bits),
+        status, x_um, y_um, heading_ba32."""
+        content = self._stream_content
+        fseq = self._tx_seq[Link.SERIAL]
+        if content & (_VELOCITY | _RAW):
+            data, frames, cycles = self._serial_group(content, fseq, pose)
+        else:
+            data, frames, cycles = pose_frame(fseq, *pose), 1, _POSE_FRAME_COST
+        tx = self.serial_tx
+        if not tx.put(data, reply=False):
+            return cycles, False
+        self._tx_seq[Link.SERIAL] = (fseq + frames) & 0xFF
+        tx.counters.frames += frames
+        self.mcu.cpu.at_end(tx.kick)
+        return cycles + _KICK, True
+
+    def _serial_group(
+        self, content: int, fseq: int, pose: tuple[int, int, int, int, int, int]
+    ) -> tuple[bytes, int, int]:
+        """A pose with its velocity and/or raw frames: (bytes, frames, cycles)."""
+        core = self.core
+        seq = pose[0]
+        parts = []
+        cycles = _POSE_FRAME_COST
+        if content & _VELOCITY:
+            v = core.velocity_raw()
+            if (
+                v.vx_umps in _I32_LIMITS
+                or v.vy_umps in _I32_LIMITS
+                or v.omega_uradps in _I32_LIMITS
+            ):
+                pose = (*pose[:2], pose[2] | _CLAMPED, *pose[3:])
+            parts.append(velocity_frame(fseq + 1, seq, v.vx_umps, v.vy_umps, v.omega_uradps))
+            cycles += _FRAME_COST[VELOCITY.type_id]
+        if content & _RAW:
+            r = core.raw_totals()
+            ill = self._illegal_counts()
+            counters = self.rx.counters
+            parts.append(
+                raw_frame(
+                    fseq + 1 + len(parts),
                     seq,
-                    self.rx.counters.frames_ok & MASK16,
-                    self.rx.counters.frames_bad & MASK16,
+                    r.count_x,
+                    r.count_y,
+                    r.gyro_sum_ba32,
+                    counters.frames_ok & MASK16,
+                    counters.frames_bad & MASK16,
                     (ill[0] + ill[1]) & MASK16,
                 )
-                rest.append(CanFrame(base + OFF_RAW_COUNTS, counts))
-            a, b, c = can_pose_frames(seq, t32, status, pose.x_um, pose.y_um, pose.heading_ba32)
-            pose_frames = [
-                CanFrame(base + OFF_POSE_A, a),
-                CanFrame(base + OFF_POSE_B, b),
-                CanFrame(base + OFF_POSE_C, c),
-            ]
-            sync = needs_sync(seq, t32, self._last_sync_t)
-            if sync:
-                pose_frames.insert(0, CanFrame(base + OFF_POSE_SYNC, can_pose_sync(seq, t32)))
-            if not self.can_tx.put(pose_frames + rest, reply=False):
-                return cycles + self._dropped()
-            if sync:
-                self._last_sync_t = t32
-            self.mcu.cpu.at_end(self.can_tx.kick)
-            extra = len(rest) + (1 if sync else 0)
-            cycles += int(TICK.can_pose) + extra * int(TICK.can_frame) + int(TX.kick)
-        counters.poses_queued += 1
-        self._clear_latched()
-        return cycles + _CLEAR_LATCHED
+            )
+            cycles += _FRAME_COST[RAW.type_id]
+        return pose_frame(fseq, *pose) + b"".join(parts), 1 + len(parts), cycles
+
+    def _stream_can(self, pose: tuple[int, int, int, int, int, int]) -> tuple[int, bool]:
+        """The group's CAN frames into the transmit queue, the mailboxes loaded at the end of
+        the tick: (cycles, whether the group was queued)."""
+        seq, t32, status, x_um, y_um, heading = pose
+        core = self.core
+        content = self._stream_content
+        base = self.can_base_id
+        rest: list[CanFrame] = []
+        if content & _VELOCITY:
+            v = core.velocity_raw()
+            if _clamped_mm(v.vx_umps) or _clamped_mm(v.vy_umps) or _clamped_mm(v.omega_uradps):
+                status |= _CLAMPED
+            rest.append(
+                CanFrame(
+                    base + OFF_VELOCITY, can_velocity(seq, v.vx_umps, v.vy_umps, v.omega_uradps)
+                )
+            )
+        if content & _RAW:
+            r = core.raw_totals()
+            enc_data, gyro_data = can_raw(seq, r.count_x, r.count_y, r.gyro_sum_ba32)
+            rest.append(CanFrame(base + OFF_RAW_ENC, enc_data))
+            rest.append(CanFrame(base + OFF_RAW_GYRO, gyro_data))
+            ill = self._illegal_counts()
+            counts = can_raw_counts(
+                seq,
+                self.rx.counters.frames_ok & MASK16,
+                self.rx.counters.frames_bad & MASK16,
+                (ill[0] + ill[1]) & MASK16,
+            )
+            rest.append(CanFrame(base + OFF_RAW_COUNTS, counts))
+        a, b, c = can_pose_frames(seq, t32, status, x_um, y_um, heading)
+        pose_frames = [
+            CanFrame(base + OFF_POSE_A, a),
+            CanFrame(base + OFF_POSE_B, b),
+            CanFrame(base + OFF_POSE_C, c),
+        ]
+        sync = needs_sync(seq, t32, self._last_sync_t)
+        if sync:
+            pose_frames.insert(0, CanFrame(base + OFF_POSE_SYNC, can_pose_sync(seq, t32)))
+        if not self.can_tx.put(pose_frames + rest, reply=False):
+            return 0, False
+        if sync:
+            self._last_sync_t = t32
+        self.mcu.cpu.at_end(self.can_tx.kick)
+        extra = len(rest) + (1 if sync else 0)
+        return int(TICK.can_pose) + extra * int(TICK.can_frame) + int(TX.kick), True
 
     def _dropped(self) -> int:
         """The group found no room: nothing of it is sent, the next pose says TX_OVERFLOW."""

@@ -3,10 +3,11 @@
 The layouts are those of ``protocol.catalogue`` (the shared definition: the same struct formats
 and type ids); the device never decodes with ``protocol.framing``. Receiving uses the
 integer table below one byte at a time (:mod:`._reqparser`). Transmitting packs the raw
-integers little-endian into the catalogue's layout and frames them with
-``protocol.framing.encode_raw_payload`` (sync, version, length, type, seq, payload, CRC-32 of
-zlib): the C port writes the same bytes with ``memcpy`` of the packed struct and the table of
-:data:`HDLC_TABLE` (or the STM32 CRC unit with bit reversal).
+integers little-endian into the catalogue's layout and frames them as
+``protocol.framing.encode_raw_payload`` does (sync, version, length, type, seq, payload, CRC-32
+of zlib; a stream frame's header and payload in one struct): the C port writes the same bytes
+with ``memcpy`` of the packed struct and the table of :data:`HDLC_TABLE` (or the STM32 CRC
+unit with bit reversal).
 
 CRC-32/ISO-HDLC (PROTOCOL.md section 3): polynomial 0x04C11DB7 reflected (0xEDB88320), initial
 value and final XOR 0xFFFFFFFF; check value of ``b"123456789"`` 0xCBF43926.
@@ -15,9 +16,10 @@ value and final XOR 0xFFFFFFFF; check value of ``b"123456789"`` 0xCBF43926.
 from __future__ import annotations
 
 import struct
+import zlib
 
 from protocol.can import CAN_BY_NAME, CanMessage
-from protocol.catalogue import BY_NAME, PROTOCOL_MAJOR
+from protocol.catalogue import BY_NAME, PROTOCOL_MAJOR, Message
 from protocol.framing import encode_raw_payload
 
 POLY_REFLECTED = 0xEDB88320
@@ -63,9 +65,20 @@ PONG = BY_NAME["pong"]
 INFO = BY_NAME["info"]
 CONFIG_VALUE = BY_NAME["config_value"]
 
-_POSE_PACK = POSE.struct.pack
-_VELOCITY_PACK = VELOCITY.struct.pack
-_RAW_PACK = RAW.struct.pack
+_CRC_PACK = struct.Struct("<I").pack
+
+
+def _frame_struct(msg: Message) -> struct.Struct:
+    """A whole frame but its CRC in one struct: sync, version, length, type, seq (six bytes),
+    then ``msg``'s payload fields."""
+    return struct.Struct("<6B" + msg.struct.format.lstrip("<"))
+
+
+_POSE_FRAME = _frame_struct(POSE).pack
+_VELOCITY_FRAME = _frame_struct(VELOCITY).pack
+_RAW_FRAME = _frame_struct(RAW).pack
+_POSE_LEN, _VELOCITY_LEN, _RAW_LEN = POSE.struct.size, VELOCITY.struct.size, RAW.struct.size
+_POSE_TYPE, _VELOCITY_TYPE, _RAW_TYPE = POSE.type_id, VELOCITY.type_id, RAW.type_id
 
 
 def frame(type_id: int, payload: bytes, seq: int) -> bytes:
@@ -73,23 +86,35 @@ def frame(type_id: int, payload: bytes, seq: int) -> bytes:
     return encode_raw_payload(type_id, payload, seq & 0xFF)
 
 
-def pose_payload(
-    pose_seq: int, t_us: int, status: int, x_um: int, y_um: int, heading: int
+def pose_frame(
+    seq: int, pose_seq: int, t_us: int, status: int, x_um: int, y_um: int, heading: int
 ) -> bytes:
-    """Payload of ``pose`` (raw integers, already wrapped to their field types)."""
-    return _POSE_PACK(pose_seq, t_us, status, x_um, y_um, heading)
+    """The ``pose`` frame (raw integers, already wrapped to their field types): the bytes of
+    :func:`frame` of its payload, packed at once."""
+    head = _POSE_FRAME(
+        SYNC0, SYNC1, VERSION, _POSE_LEN, _POSE_TYPE, seq & 0xFF,
+        pose_seq, t_us, status, x_um, y_um, heading,
+    )  # fmt: skip
+    return head + _CRC_PACK(zlib.crc32(head))
 
 
-def velocity_payload(pose_seq: int, vx: int, vy: int, omega: int) -> bytes:
-    """Payload of ``velocity`` (um/s, um/s, urad/s)."""
-    return _VELOCITY_PACK(pose_seq, vx, vy, omega)
+def velocity_frame(seq: int, pose_seq: int, vx: int, vy: int, omega: int) -> bytes:
+    """The ``velocity`` frame (um/s, um/s, urad/s)."""
+    head = _VELOCITY_FRAME(
+        SYNC0, SYNC1, VERSION, _VELOCITY_LEN, _VELOCITY_TYPE, seq & 0xFF, pose_seq, vx, vy, omega
+    )
+    return head + _CRC_PACK(zlib.crc32(head))
 
 
-def raw_payload(
-    pose_seq: int, cx: int, cy: int, gyro: int, ok: int, bad: int, illegal: int
+def raw_frame(
+    seq: int, pose_seq: int, cx: int, cy: int, gyro: int, ok: int, bad: int, illegal: int
 ) -> bytes:
-    """Payload of ``raw``."""
-    return _RAW_PACK(pose_seq, cx, cy, gyro, ok, bad, illegal)
+    """The ``raw`` frame."""
+    head = _RAW_FRAME(
+        SYNC0, SYNC1, VERSION, _RAW_LEN, _RAW_TYPE, seq & 0xFF,
+        pose_seq, cx, cy, gyro, ok, bad, illegal,
+    )  # fmt: skip
+    return head + _CRC_PACK(zlib.crc32(head))
 
 
 # ---- CAN ------------------------------------------------------------------------------------

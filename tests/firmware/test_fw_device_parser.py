@@ -18,11 +18,10 @@ from firmware_model.firmware._wire import (
     can_raw,
     can_velocity,
     crc32_hdlc,
-    frame,
     mm_from_um,
-    pose_payload,
-    raw_payload,
-    velocity_payload,
+    pose_frame,
+    raw_frame,
+    velocity_frame,
 )
 from protocol import BY_NAME, BY_TYPE, StreamDecoder, decode, encode, encode_can
 
@@ -122,25 +121,25 @@ def test_parser_costs_follow_the_declared_paths() -> None:
     assert p.feed_byte(0x00) == c.hunt
 
 
-def test_serial_payloads_match_protocols_encoder() -> None:
+def test_serial_frames_match_protocols_encoder() -> None:
     rng = random.Random(2)
     for _ in range(100):
         pose = [rng.randrange(2**32), rng.randrange(2**32), rng.randrange(2**16)] + [
             rng.randrange(-(2**31), 2**31) for _ in range(3)
         ]
-        mine = frame(0x01, pose_payload(*pose), seq=7)
+        mine = pose_frame(7, *pose)
         names = BY_NAME["pose"].field_names
         assert mine == encode("pose", dict(zip(names, pose, strict=True)), 7, scaled=False)
         vel = [rng.randrange(2**32)] + [rng.randrange(-(2**31), 2**31) for _ in range(3)]
         names = BY_NAME["velocity"].field_names
-        assert frame(0x02, velocity_payload(*vel), 8) == encode(
+        assert velocity_frame(8, *vel) == encode(
             "velocity", dict(zip(names, vel, strict=True)), 8, scaled=False
         )
         raw = [rng.randrange(2**32)] + [rng.randrange(-(2**31), 2**31) for _ in range(3)]
         raw += [rng.randrange(2**16) for _ in range(3)]
         names = BY_NAME["raw"].field_names
         assert (
-            decode(frame(0x03, raw_payload(*raw), 9)).fields
+            decode(raw_frame(9, *raw)).fields
             == decode(encode("raw", dict(zip(names, raw, strict=True)), 9, scaled=False)).fields
         )
 
