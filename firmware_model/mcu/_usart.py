@@ -91,10 +91,10 @@ class Usart:
         self._dr_rx = 0
         self._rx_flags = 0  # RXNE, ORE, FE, NF, IDLE
         self._sr_seen = 0  # flags seen by the last SR read (clear sequence)
-        self._rx_cyc: NDArray[np.int64] = np.zeros(0, np.int64)
-        self._rx_val: NDArray[np.uint8] = np.zeros(0, np.uint8)
-        self._rx_err: NDArray[np.uint8] = np.zeros(0, np.uint8)
+        # Bytes scheduled and not yet received: completion cycles, values, error flags.
         self._rx_cyc_l: list[int] = []
+        self._rx_val = b""
+        self._rx_err: NDArray[np.uint8] = np.zeros(0, np.uint8)
         self._rx_any_err = False  # some buffered byte carries an error flag
         self._rx_ptr = 0
         self._rx_last = -1
@@ -267,9 +267,8 @@ class Usart:
         if err is not None and not self._rx_any_err and err.any():
             # The first error flags: from now on the flags are kept (zeros before them).
             self._rx_any_err = True
-            self._rx_err = np.zeros(self._rx_cyc.size, np.uint8)
-        self._rx_cyc = np.concatenate((self._rx_cyc[keep:], cyc))
-        self._rx_val = np.concatenate((self._rx_val[keep:], val.astype(np.uint8, copy=False)))
+            self._rx_err = np.zeros(len(self._rx_cyc_l), np.uint8)
+        self._rx_val = self._rx_val[keep:] + val.astype(np.uint8, copy=False).tobytes()
         if self._rx_any_err:
             flags = np.zeros(cyc.size, np.uint8) if err is None else err.astype(np.uint8)
             self._rx_err = np.concatenate((self._rx_err[keep:], flags))
@@ -362,7 +361,7 @@ class Usart:
             self._rx_flags |= SR_ORE
         else:
             self.rx_bytes += 1
-            self._dr_rx = int(self._rx_val[i])
+            self._dr_rx = self._rx_val[i]
             self._rx_flags |= SR_RXNE
             if err & RX_FRAMING_ERROR:
                 self._rx_flags |= SR_FE
@@ -381,7 +380,7 @@ class Usart:
         room = stop_at - dma.pos
         end = min(ptr + room, bisect_left(self._rx_cyc_l, until, ptr))
         count = end - ptr
-        vals = self._rx_val[ptr:end].tobytes()
+        vals = self._rx_val[ptr:end]
         dma.memory[dma.pos : dma.pos + count] = vals
         dma.pos += count
         self.rx_bytes += count
