@@ -112,9 +112,9 @@ def test_clean_stream_every_frame_in_order() -> None:
     assert rx.counters.seq_gaps == 0 and rx.counters.frames_bad == 0
 
 
-@fuzz(60)
-@given(st.lists(st.integers(1, 50), min_size=1, max_size=80), st.integers(0, 2**32))
-def test_chunked_equals_bytewise(cuts: list[int], seed: int) -> None:
+def _noisy_stream(seed: int, *, false_starts: bool = False) -> bytes:
+    """20 frames with garbage between them, some with a flipped bit (and, with
+    ``false_starts``, some with the start of a frame and a header before them)."""
     rng = random.Random(seed)
     parts = []
     for s in range(20):
@@ -122,8 +122,16 @@ def test_chunked_equals_bytewise(cuts: list[int], seed: int) -> None:
         f = bytearray(_frame(s, rng.uniform(-0.01, 0.01)))
         if rng.random() < 0.2:
             f[rng.randrange(36)] ^= 1 << rng.randrange(8)
+        if false_starts and rng.random() < 0.1:
+            f = f[: rng.randrange(36)] + HEADER + f
         parts.append(bytes(f))
-    stream = b"".join(parts)
+    return b"".join(parts)
+
+
+@fuzz(60)
+@given(st.lists(st.integers(1, 50), min_size=1, max_size=80), st.integers(0, 2**32))
+def test_chunked_equals_bytewise(cuts: list[int], seed: int) -> None:
+    stream = _noisy_stream(seed)
     a_sink, b_sink = _Sink(), _Sink()
     a, b = GyroReceiver(a_sink), GyroReceiver(b_sink)
     for byte in stream:
@@ -150,17 +158,7 @@ class _ByteInsideFrames(GyroReceiver):
 def test_bulk_collect_costs_what_the_byte_path_costs(cuts: list[int], seed: int) -> None:
     """Inside a frame the chunk path takes the bytes at once: the same cycles, the same
     chunk terms, deltas and counters per chunk as bytes taken one by one (the C core's loop)."""
-    rng = random.Random(seed)
-    parts = []
-    for s in range(20):
-        parts.append(bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 5))))
-        f = bytearray(_frame(s, rng.uniform(-0.01, 0.01)))
-        if rng.random() < 0.2:
-            f[rng.randrange(36)] ^= 1 << rng.randrange(8)
-        if rng.random() < 0.1:
-            f = f[: rng.randrange(36)] + HEADER + f  # a false start inside a frame
-        parts.append(bytes(f))
-    stream = b"".join(parts)
+    stream = _noisy_stream(seed, false_starts=True)
     a_sink, b_sink = _Sink(), _Sink()
     a, b = _ByteInsideFrames(a_sink), GyroReceiver(b_sink)
     pos = 0
