@@ -144,7 +144,7 @@ class ExtiBatchPath:
         self._fails = 0
         self._verify = False  # handler code ran since the batch object was last advanced
         self._prefix_type: type | None = None
-        self._retired: list[tuple[_Plan, list[tuple[int, int, int, int]]]] = []
+        self._retired: list[tuple[_Plan, list[tuple[int, int]]]] = []
         self._prefix = False
         self._plan_edges = self.min_plan_edges  # edges the next plan covers at most
         core.add_lazy(self._sync)
@@ -301,9 +301,9 @@ class ExtiBatchPath:
         p = plan.cur_p
         ranges = plan.ranges
         if ranges and ranges[-1][1] == a:
-            ranges[-1] = (ranges[-1][0], b, ranges[-1][2], ib)
+            ranges[-1] = (ranges[-1][0], b)
         else:
-            ranges.append((a, b, ia, ib))
+            ranges.append((a, b))
         n = b - a
         core.events += n
         self.edges += n
@@ -498,7 +498,7 @@ class ExtiBatchPath:
         cost_l: list[I64] = []
         cl_l: list[tuple[I64, NDArray[np.bool_], I64, I64, I64]] = []
         for plan, ranges in items:
-            for a, b, _ia, _ib in ranges:
+            for a, b in ranges:
                 lines_l.append(plan.lines[a:b])
                 cost_l.append(plan.guess[a:b])
             sched = plan.sched
@@ -596,13 +596,13 @@ class ExtiBatchPath:
         self._core.trace.extend(rec for *_k, rec in recs)
 
 
-def _served_of(edges: I64, ranges: list[tuple[int, int, int, int]]) -> I64:
+def _served_of(edges: I64, ranges: list[tuple[int, int]]) -> I64:
     """The ``edges`` (sorted indices) that lie in one of the served ``ranges`` (disjoint, in
-    order: edges ``a .. b-1`` of each ``(a, b, ia, ib)``)."""
+    order: edges ``a .. b-1`` of each ``(a, b)``)."""
     if len(ranges) == 1:
-        a, b = ranges[0][0], ranges[0][1]
+        a, b = ranges[0]
         return edges[int(edges.searchsorted(a)) : int(edges.searchsorted(b))]
-    bounds = np.array([(a, b) for a, b, _ia, _ib in ranges], np.int64)
+    bounds = np.array(ranges, np.int64)
     k = bounds[:, 0].searchsorted(edges, "right") - 1  # the last range starting at or before
     inside = (k >= 0) & (edges < bounds[np.maximum(k, 0), 1])
     return edges[inside]
@@ -704,7 +704,7 @@ class _Plan:
             self._invocations(sched.start, lost, ps, exc, guess)
         self.inv_idr: I64 = self.inv_start
         self.limit_p = pe.size  # periods from this index on are not served
-        self.ranges: list[tuple[int, int, int, int]] = []  # served (edges a..b, runs ia..ib)
+        self.ranges: list[tuple[int, int]] = []  # served edges a .. b-1 (relative indices)
         self.spec_ok = False
         self.spec_base = 0  # invocation index the speculation started at
         self.served = 0  # invocations served (absolute index)
