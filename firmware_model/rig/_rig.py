@@ -351,8 +351,11 @@ class Rig:
             c, rows = self.world.hand_out(need), None
         self._take_edges(c.edge_cycle, c.edge_line, c.edge_level, need)
         if c.gyro_cycle.size:
-            self._b_cyc = np.concatenate((self._b_cyc, c.gyro_cycle))
-            self._b_val = np.concatenate((self._b_val, c.gyro_value))
+            if self._b_cyc.size:
+                self._b_cyc = np.concatenate((self._b_cyc, c.gyro_cycle))
+                self._b_val = np.concatenate((self._b_val, c.gyro_value))
+            else:  # (the world's arrays are never written again)
+                self._b_cyc, self._b_val = c.gyro_cycle, c.gyro_value
         if c.truth_cycle.size:
             truth = (c.truth_cycle, c.truth_x_c_m, c.truth_y_c_m, c.truth_x_r_m, c.truth_y_r_m)
             self._truth.append((*truth, c.truth_heading_rad), rows)
@@ -360,7 +363,13 @@ class Rig:
     def _take_edges(self, cyc: I64, line: U8, lvl: U8, horizon: int) -> None:
         """Append the world's edges from ``_e_horizon`` on (``cyc`` holds every edge before
         ``horizon`` not taken yet, and maybe some taken already)."""
-        a = int(cyc.searchsorted(self._e_horizon, "left")) if self._e_horizon else 0
+        h = self._e_horizon
+        if not h:
+            a = 0
+        elif not cyc.size or cyc[-1] < h:  # all taken already (fed ahead of the windows)
+            a = cyc.size
+        else:
+            a = int(cyc.searchsorted(h, "left"))
         if self._stalls and a < cyc.size:
             cyc, line, lvl = cyc[a:], line[a:], lvl[a:]
             a = 0
@@ -395,7 +404,8 @@ class Rig:
         k = int(self._b_cyc.searchsorted(end + self._lookahead, "left"))
         if k > self._b_given:
             a = self._b_given
-            mcu.usart1.schedule_rx(self._b_cyc[a:k] - off, self._b_val[a:k])
+            cyc = self._b_cyc[a:k]
+            mcu.usart1.schedule_rx(cyc - off if off else cyc, self._b_val[a:k])
             self._b_given = k
 
     def _consume(self, before: int, *, track_levels: bool = False) -> None:
@@ -435,7 +445,8 @@ class Rig:
             self._out_can.append((t + self._offset, f))
 
     def _output(self, start: int, end: int) -> RigOutput:
-        cyc = np.concatenate(self._out_cyc) if self._out_cyc else _EMPTY_I64
+        parts = self._out_cyc
+        cyc = (parts[0] if len(parts) == 1 else np.concatenate(parts)) if parts else _EMPTY_I64
         data = b"".join(self._out_data)
         can = self._out_can
         self._out_cyc, self._out_data, self._out_can = [], [], []
