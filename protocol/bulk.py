@@ -185,6 +185,13 @@ def _join(head: Capture, tail: Capture, shift: int) -> Capture:
     )
 
 
+def _distinct(values: NDArray[Any]) -> list[int]:
+    """The distinct values, ascending (``np.unique`` imports ``numpy.ma`` on its first call,
+    about 30 ms inside the first decoding of a process; a capture has few distinct lengths
+    and types)."""
+    return sorted(set(values.tolist()))
+
+
 def _decode_prefix(data: bytes) -> Capture:
     """Everything a stream decoder settles before it has to wait for more bytes."""
     buf = np.frombuffer(data, dtype=np.uint8)
@@ -207,7 +214,7 @@ def _decode_prefix(data: bytes) -> Capture:
     waiting = ~has_len | (has_len & ~oversize & (end > n))
 
     crc_ok = np.zeros(len(cand), dtype=bool)
-    for ln in np.unique(length[complete]).tolist():
+    for ln in _distinct(length[complete]):
         sel = np.flatnonzero(complete & (length == ln))
         span = HEADER_SIZE + ln
         starts = cand[sel]
@@ -276,7 +283,7 @@ def _decode_prefix(data: bytes) -> Capture:
     g_type = type_id[good]
     capture = Capture(stats, pending, g_start, g_type, buf[g_start + 5].copy())
     stats.frames = len(g_start)
-    for tid in np.unique(g_type).tolist():
+    for tid in _distinct(g_type):
         index = np.flatnonzero(g_type == tid).astype(np.int64)
         dtype = _DTYPES[tid]
         if dtype.itemsize == 0:
