@@ -215,20 +215,20 @@ class Gpio:
     ) -> NDArray[np.int64]:
         """IDR seen by reads at each of ``cycles`` (all >= the oldest buffered edge).
 
-        ``after[i]``, when given, is the index of a buffered edge such that every edge before
-        it is earlier than ``cycles[i]`` (a read by the handler of edge ``after[i] - 1``): the
-        search starts there, and most reads (no edge between the handler's own and its start)
-        need none.
+        ``after[i]``, when given (at least 1), is the index of a buffered edge such that every
+        edge before it is earlier than ``cycles[i]`` (a read by the handler of edge
+        ``after[i] - 1``): the search starts there, and most reads (no edge between the
+        handler's own and its start) need none.
         """
         cyc = self._cyc
-        if after is None:
-            k = np.searchsorted(cyc, cycles, "left")
-        else:
-            k = after.copy()
+        if after is not None:
             n = cyc.size
-            behind = (k < n) & (cyc[np.minimum(k, n - 1)] < cycles)  # a later edge is earlier
+            behind = (after < n) & (cyc[np.minimum(after, n - 1)] < cycles)  # a later edge too
             if behind.any():
-                k[behind] = np.searchsorted(cyc, cycles[behind], "left")
+                after = after.copy()
+                after[behind] = np.searchsorted(cyc, cycles[behind], "left")
+            return self._idr[after - 1]
+        k = np.searchsorted(cyc, cycles, "left")
         out = self._idr[np.maximum(k - 1, 0)] if self._idr.size else np.zeros(k.size, np.int64)
         return np.where(k > 0, out, self._base_idr)
 
