@@ -58,6 +58,12 @@ _FRAME_BAD = int(StatusFlag.GYRO_FRAME_BAD)
 _REFUSE = {name: cost.cycles for name, cost in _costs.FRAME_REFUSE.items()}
 _RX_HUNT = _costs.RX_HUNT.cycles
 _RX_COLLECT = _costs.RX_COLLECT.cycles
+_CHUNK_BASE = _costs.CHUNK_BASE.cycles
+_CHUNK_SKIP = _costs.CHUNK_SKIP.cycles
+_CHUNK_CALL = _costs.CHUNK_CALL.cycles
+_CHUNK_FRAME = _costs.CHUNK_FRAME.cycles
+_CHUNK_CRC_MISS = _costs.CHUNK_CRC_MISS.cycles
+_FRAME_ACCEPT = _costs.FRAME_ACCEPT.cycles
 _SEQ_GAP = int(StatusFlag.GYRO_SEQ_GAP)
 _STATUS = int(StatusFlag.GYRO_STATUS)
 
@@ -242,7 +248,7 @@ class GyroReceiver:
         """RXNE handler path: take one received byte; return the cycles this took."""
         hunted = self._hunted
         extra = self._consume(byte & 0xFF)
-        base = _costs.RX_HUNT.cycles if self._hunted != hunted else _costs.RX_COLLECT.cycles
+        base = _RX_HUNT if self._hunted != hunted else _RX_COLLECT
         return base + extra
 
     def feed_chunk(self, data: bytes | bytearray | memoryview) -> int:
@@ -298,11 +304,11 @@ class GyroReceiver:
             i += 1
         self.chunk_terms = (skipped, by_byte, whole, misses, extra)
         return (
-            _costs.CHUNK_BASE.cycles
-            + skipped * _costs.CHUNK_SKIP.cycles
-            + by_byte * _costs.CHUNK_CALL.cycles
-            + whole * _costs.CHUNK_FRAME.cycles
-            + misses * _costs.CHUNK_CRC_MISS.cycles
+            _CHUNK_BASE
+            + skipped * _CHUNK_SKIP
+            + by_byte * _CHUNK_CALL
+            + whole * _CHUNK_FRAME
+            + misses * _CHUNK_CRC_MISS
             + extra
         )
 
@@ -335,7 +341,7 @@ class GyroReceiver:
         if n < FRAME_SIZE:
             self._n = n
             return 0
-        return _costs.FRAME_CHECK.cycles + self._complete()
+        return _FRAME_CHECK + self._complete()
 
     def _collect(self, data: bytes, at: int, k: int) -> int:
         """What :meth:`_consume` does with ``data[at : at + k]`` inside a frame (after its
@@ -395,7 +401,7 @@ class GyroReceiver:
         if delta is None:
             return self._refuse(FrameFault.VALUE, _REFUSE["range"])
         self.counters.frames_ok += 1
-        cycles = _costs.FRAME_ACCEPT.cycles
+        cycles = _FRAME_ACCEPT
         if self._sink is not None:
             cycles += self._sink(delta)
         return cycles

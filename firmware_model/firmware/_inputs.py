@@ -57,6 +57,8 @@ _AB_LIST = [0, 2, 1, 3]
 _AB_OF = np.array(_AB_LIST, np.int64)
 _LEGAL = int(EDGE.legal)
 _ILLEGAL = int(EDGE.illegal)
+_GYRO_IDLE = int(GYRO.idle)
+_GYRO_DMA = int(GYRO.dma)
 #: Up to this many invocations a plain loop is faster than numpy (measured).
 _SMALL_BATCH = 160
 
@@ -374,12 +376,12 @@ class GyroInput:
         u = self._mcu.usart1
         _ = u.sr
         _ = u.dr
-        return int(GYRO.idle) + self._drain()
+        return _GYRO_IDLE + self._drain()
 
     def on_dma(self) -> int:
         """DMA2 Stream 2 half/complete transfer: drain the ring."""
         self._mcu.usart1.rx_dma.clear_flags(FLAG_HTIF | FLAG_TCIF)
-        return int(GYRO.dma) + self._drain()
+        return _GYRO_DMA + self._drain()
 
     def _drain(self) -> int:
         dma = self._mcu.usart1.rx_dma

@@ -69,6 +69,7 @@ _GYRO_TIMEOUT = int(StatusFlag.GYRO_TIMEOUT)
 _ENC_X_FAULT = int(StatusFlag.ENC_X_FAULT)
 _ENC_Y_FAULT = int(StatusFlag.ENC_Y_FAULT)
 _POSE_SET = int(StatusFlag.POSE_SET)
+_GYRO_DELTA = _costs.GYRO_DELTA.cycles
 _R30 = 1 << 29
 _R38 = 1 << 37
 _R56 = 1 << 55
@@ -322,7 +323,7 @@ class FixedOdometry:
             self._pending_frames += 1
         else:
             self.gyro_refused += 1
-        return _costs.GYRO_DELTA.cycles
+        return _GYRO_DELTA
 
     def add_gyro_word(self, word: int) -> int:
         """Convert a float32 yaw word (uint32 bits) and add it; refused words are counted."""

@@ -114,8 +114,9 @@ class SerialTx:
     def kick(self) -> None:
         """Start the next DMA transfer if the stream is idle; keep TCIE on while bytes wait."""
         dma = self._dma
-        self._settle()
         if not dma.enabled:
+            self._tail += self._inflight  # the last transfer has finished (as _settle)
+            self._inflight = 0
             pending = self._head - self._tail
             if pending:
                 at = self._tail % TX_RING_BYTES

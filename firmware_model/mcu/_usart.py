@@ -64,6 +64,9 @@ RX_NOISE = 2
 
 BITS_PER_CHAR = 10  # start + 8 data + stop
 
+#: A cycle after every other (no byte waits).
+_NEVER = 1 << 63
+
 #: Bytes per schedule_rx call up to which its checks run in Python rather than numpy.
 _SMALL = 64
 
@@ -97,6 +100,7 @@ class Usart:
         self._rx_err: NDArray[np.uint8] = np.zeros(0, np.uint8)
         self._rx_any_err = False  # some buffered byte carries an error flag
         self._rx_ptr = 0
+        self._rx_due = _NEVER  # completion cycle of byte _rx_ptr (_NEVER: none waits)
         self._rx_last = -1
         self._rx_gen = 0
         self._rx_ev: int | None = None  # the pending receive event (sequence number)
@@ -274,6 +278,7 @@ class Usart:
             self._rx_err = np.concatenate((self._rx_err[keep:], flags))
         self._rx_cyc_l = self._rx_cyc_l[keep:] + cyc_l if keep < len(self._rx_cyc_l) else cyc_l
         self._rx_ptr = 0
+        self._rx_due = self._rx_cyc_l[0]
         self._rx_last = cyc_l[-1]
         # Idle-line checks one character after every byte followed by a gap (or last). The
         # check after the last byte of the previous call finds the line busy if these bytes
@@ -333,25 +338,26 @@ class Usart:
 
     def _sync(self, until: int) -> None:
         """Apply every scheduled byte that completed before ``until``."""
+        if until <= self._rx_due:
+            return  # (the common case: a lazy sync before a handler with no byte due)
         ptr = self._rx_ptr
         cyc = self._rx_cyc_l
         n = len(cyc)
-        if ptr >= n or cyc[ptr] >= until:
-            return
         if not self._receiving():
             end = ptr
             while end < n and cyc[end] < until:
                 end += 1
             self.rx_ignored += end - ptr
             self._rx_ptr = end
-            return
-        while ptr < n and cyc[ptr] < until:
-            if self._dma_rx_active():
-                ptr = self._sync_dma(ptr, until)
-            else:
-                self._receive_byte(ptr)
-                ptr += 1
-            self._rx_ptr = ptr
+        else:
+            while ptr < n and cyc[ptr] < until:
+                if self._dma_rx_active():
+                    ptr = self._sync_dma(ptr, until)
+                else:
+                    self._receive_byte(ptr)
+                    ptr += 1
+                self._rx_ptr = ptr
+        self._rx_due = cyc[self._rx_ptr] if self._rx_ptr < n else _NEVER
 
     def _receive_byte(self, i: int) -> None:
         err = int(self._rx_err[i]) if self._rx_any_err else 0
@@ -470,6 +476,8 @@ class Usart:
     def _tx_arm(self) -> None:
         """Plan the TXE / TC interrupt request edges that the enables make visible."""
         self._tx_gen += 1
+        if not self._cr1 & (CR1_TXEIE | CR1_TCIE):
+            return
         gen = self._tx_gen
         now = self._core.now
         for when, bit in ((self._dr_free, CR1_TXEIE), (self._shift_free, CR1_TCIE)):
