@@ -165,7 +165,7 @@ def run_model(
             if len(rows) % full_every == 0:
                 rows.append(_full_row(core, status))
             else:
-                vel = core._vel
+                vx, vy, w = core.velocity_raw()
                 rows.append(
                     [
                         status,
@@ -174,9 +174,9 @@ def run_model(
                         wrap_i64(core._th),
                         core._xr,
                         core._yr,
-                        vel.vx_umps,
-                        vel.vy_umps,
-                        vel.omega_uradps,
+                        vx,
+                        vy,
+                        w,
                     ]
                 )
         elif op == OP_DELTA:

@@ -185,7 +185,7 @@ class FixedOdometry:
         self._sin, self._cos = 0, ONE_Q62
         self._px = 0  # reported point, POS_Q24
         self._py = 0
-        self._vel = VelocityRaw(0, 0, 0)
+        self._vel = (0, 0, 0)  # VelocityRaw's fields (built when asked for)
         self._pending = 0  # gyro sum since the last step, BA64 (signed)
         self._pending_frames = 0
         self._gyro_sum = 0  # raw gyro total, BA64 (uint64)
@@ -352,10 +352,11 @@ class FixedOdometry:
         if self._pending_pose is not None:
             self._apply_pose()
             cycles += self._cost_pose
-        count_x = wrap_i32(count_x)
-        count_y = wrap_i32(count_y)
-        nx = wrap_i32(count_x - self._cx)
-        ny = wrap_i32(count_y - self._cy)
+        # wrap_i32 written out
+        count_x = ((count_x + _H31) & MASK32) - _H31
+        count_y = ((count_y + _H31) & MASK32) - _H31
+        nx = ((count_x - self._cx + _H31) & MASK32) - _H31
+        ny = ((count_y - self._cy + _H31) & MASK32) - _H31
         self._cx, self._cy = count_x, count_y
         if not -MAX_COUNTS_PER_STEP <= nx <= MAX_COUNTS_PER_STEP:
             self.count_jumps[0] += 1
@@ -491,7 +492,7 @@ class FixedOdometry:
         w = (phi * om + _R83) >> 83
         if not lo <= w <= hi:
             mul64(phi, om, 83)
-        self._vel = VelocityRaw(
+        self._vel = (
             INT32_MAX if vx > INT32_MAX else INT32_MIN if vx < INT32_MIN else vx,
             INT32_MAX if vy > INT32_MAX else INT32_MIN if vy < INT32_MIN else vy,
             INT32_MAX if w > INT32_MAX else INT32_MIN if w < INT32_MIN else w,
@@ -551,7 +552,7 @@ class FixedOdometry:
         else:
             px, py = xr, yr
         w = mul64(phi, d.omega_q20, 83)
-        self._vel = VelocityRaw(
+        self._vel = (
             sat_i32(mul64(check_i64(px - self._px), d.inv_step_q32, 56)),
             sat_i32(mul64(check_i64(py - self._py), d.inv_step_q32, 56)),
             sat_i32(w),
@@ -615,7 +616,7 @@ class FixedOdometry:
     def _bias_step_update(self, g: int, nx: int, ny: int) -> int:
         """A step during bias estimation: average the raw gyro; restart if the robot moved."""
         d = self._d
-        self._vel = VelocityRaw(0, 0, 0)
+        self._vel = (0, 0, 0)
         net = self._bias_net
         net[0] += nx
         net[1] += ny
@@ -664,7 +665,7 @@ class FixedOdometry:
 
     def velocity_raw(self) -> VelocityRaw:
         """The reported point's velocity over the last step, field frame, raw fields."""
-        return self._vel
+        return VelocityRaw(*self._vel)
 
     def raw_totals(self) -> RawTotals:
         """Counters (direction applied) and the raw gyro sum, as the ``raw`` message has them."""

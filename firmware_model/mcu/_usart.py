@@ -445,7 +445,8 @@ class Usart:
         self._tx_data.append(bytes(data))
         self.tx_bytes += n
         self._tx_arm()
-        self._update_level()
+        if self._cr1 & (CR1_TXEIE | CR1_TCIE):
+            self._update_level()  # TXE and TC changed: the line sees them only through these
         return w0, h0
 
     def start_tx_dma(self, data: bytes | bytearray) -> None:
