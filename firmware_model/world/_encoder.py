@@ -28,6 +28,22 @@ _LEVEL_A = np.array([1, 1, 0, 0], dtype=np.uint8)
 _LEVEL_B = np.array([0, 1, 1, 0], dtype=np.uint8)
 
 
+def _edge_tables() -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
+    """The line (0 A, 1 B) and new level of an edge crossing threshold ``t`` (mod 4) upward
+    or downward, indexed by ``2 * (t mod 4) + up``: the state entered is ``t`` going up and
+    ``t - 1`` going down; threshold 0 and 2 switch A, 1 and 3 switch B."""
+    line, level = np.zeros(8, np.uint8), np.zeros(8, np.uint8)
+    for t in range(4):
+        for up in (0, 1):
+            state = t if up else (t - 1) & 3
+            line[2 * t + up] = t & 1
+            level[2 * t + up] = (_LEVEL_B if t & 1 else _LEVEL_A)[state]
+    return line, level
+
+
+_EDGE_LINE, _EDGE_LEVEL = _edge_tables()
+
+
 @dataclass
 class Edges:
     """Edges of one wheel, in time order (strictly increasing cycles)."""
@@ -110,7 +126,8 @@ class Encoder:
         up = dn[step] > 0
         n0 = n_all[:-1][step]
         thr = np.where(up, n0 + 1 + j, n0 - j)
-        pos = 4.0 * (thr >> 2) + self.b[thr & 3]  # thr // 4 and thr % 4 (floor, any sign)
+        t4 = thr & 3  # thr % 4 (floor, any sign)
+        pos = 4.0 * (thr >> 2) + self.b[t4]
         qa, qb = q_all[:-1][step], q_all[1:][step]
         frac = np.clip((pos - qa) / (qb - qa), 0.0, 1.0)
         step_start = first_step_cycle + step.astype(np.int64) * step_cycles
@@ -122,9 +139,9 @@ class Encoder:
         idx = np.arange(total + 1, dtype=np.int64)
         cycle = (np.maximum.accumulate(np.concatenate(([self.last_cycle], cycle)) - idx) + idx)[1:]
         self.last_cycle = int(cycle[-1])
-        state = np.where(up, thr & 3, (thr - 1) & 3)
-        is_b = (thr & 1).astype(np.uint8)
-        level = np.where(is_b == 1, _LEVEL_B[state], _LEVEL_A[state]).astype(np.uint8)
+        kind = 2 * t4 + up
+        is_b = _EDGE_LINE[kind]
+        level = _EDGE_LEVEL[kind]
         glitch = np.zeros(total, dtype=bool)
         edges = Edges(cycle, is_b, level, glitch)
         if self.err.glitch_prob > 0.0:
