@@ -394,6 +394,10 @@ class FakeDevice:
         self.requests: list[Frame] = []
         self.poses_sent = 0
         self.poses_dropped = 0
+        #: pose_seq of every pose the fake scheduled but did not send because its own thread
+        #: fell more than _MAX_BEHIND steps behind (a starved process on a loaded machine):
+        #: the device's loss, flagged TX_OVERFLOW on its next pose, not the host's.
+        self.unsent_seqs: set[int] = set()
         self._boot_s, self._bias_s = boot_s, bias_s
         self._t0_us, self._seq0 = t0_us, seq0
         self._decoder = StreamDecoder()
@@ -497,6 +501,7 @@ class FakeDevice:
                 self._send_pose(now, speed, omega)
             else:
                 self._flags |= StatusFlag.TX_OVERFLOW
+                self.unsent_seqs.add(self._seq)
 
     def _send_pose(self, now: float, speed: float, omega: float) -> None:
         status = self._status(now)

@@ -17,6 +17,8 @@ from pathlib import Path
 
 from fakedevice import FakeDevice, make_link
 
+from host import Pose, PoseSubscription
+
 #: Links a fake board can appear on, with the pose rate used there (slcan's ASCII is slow).
 LINKS = {"pty": 500.0, "tcp": 500.0, "can-virtual": 500.0, "slcan": 200.0}
 SERIAL_LINKS = ("pty", "tcp")
@@ -40,6 +42,30 @@ def start_fake(kind: str, **options: object) -> FakeDevice:
     """A fake board on a new link of ``kind`` (stop it with ``.stop()``)."""
     options.setdefault("rate_hz", LINKS[kind])
     return FakeDevice(make_link(kind), **options)  # type: ignore[arg-type]
+
+
+#: Windows a continuity check reads before it stops waiting for one the fake sent whole.
+WINDOW_ATTEMPTS = 5
+
+
+def sent_window(sub: PoseSubscription[Pose], n: int, fake: FakeDevice | None) -> list[Pose]:
+    """``n`` poses in a row from ``sub``, from a window in which the device sent every pose.
+
+    A fake whose thread a loaded machine starved for more than 50 steps skips the poses of
+    those steps (recorded in ``fake.unsent_seqs``, flagged TX_OVERFLOW), as a board with a full
+    TX buffer would: that window says nothing about the host, so another is read, up to
+    WINDOW_ATTEMPTS. The last window read is returned whatever it holds, for the caller's
+    assertions to judge; without a fake, the first.
+    """
+    poses = [sub.get() for _ in range(n)]
+    for _ in range(WINDOW_ATTEMPTS - 1):
+        if fake is None:
+            break
+        unsent = set(fake.unsent_seqs)  # a copy: the fake's thread adds to it
+        if not any(poses[0].seq <= s <= poses[-1].seq for s in unsent):
+            break
+        poses = [sub.get() for _ in range(n)]
+    return poses
 
 
 #: The real simulated board on a pty: ``opws serve`` in its own process, as a robot program

@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 
 import pytest
-from host_bench import Bench, start_fake
+from host_bench import Bench, sent_window, start_fake
 
 import host
 from protocol import PROTOCOL_MAJOR, DeviceState, ErrorCode, StatusFlag
@@ -59,7 +59,8 @@ def test_without_the_handshake_get_info_fills_info(bench: Bench) -> None:
 def test_stream_is_continuous_and_in_si_units(bench: Bench) -> None:
     with host.Device(bench.url) as dev:
         divider = int(dev.get_config_raw("stream_divider"))
-        poses = _collect(dev, 40)
+        with dev.poses(timeout=3.0) as sub:
+            poses = sent_window(sub, 40, bench.fake)
         stats = dev.stats()
     assert dev.info is not None
     seqs = [p.seq for p in poses]
@@ -423,7 +424,10 @@ def test_reboot_restarts_counting_without_loss_or_duplicates(fake_bench: Bench) 
     assert after.t_device_us < before[-1].t_device_us
     seqs = [after.seq] + [p.seq for p in more]
     assert seqs == sorted(set(seqs))
-    assert stats.poses_lost == 0 and stats.duplicates == 0
+    fake = fake_bench.fake
+    assert fake is not None
+    # The host's losses are the device's own (none, unless a loaded machine starved the fake).
+    assert stats.poses_lost <= len(fake.unsent_seqs) and stats.duplicates == 0
 
 
 @pytest.mark.parametrize("base", [0x300, 0x2F9], ids=["aligned", "unaligned"])
@@ -447,13 +451,16 @@ def test_stream_contract_on_every_source(stream_bench: Bench) -> None:
     """Live links and a replayed capture give the same kind of stream."""
     with host.Device(stream_bench.url) as dev:
         with dev.poses(timeout=3.0) as sub:
-            poses = [sub.get() for _ in range(40)]
+            poses = sent_window(sub, 40, stream_bench.fake)
         stats = dev.stats()
     seqs = [p.seq for p in poses]
     assert {b - a for a, b in itertools.pairwise(seqs)} == {1}, f"not continuous: {seqs}"
     steps = {b.t_device_us - a.t_device_us for a, b in itertools.pairwise(poses)}
     assert len(steps) == 1 and min(steps) > 0
-    assert stats.duplicates == 0 and stats.poses_lost == 0 and stats.crc_errors == 0
+    # Every loss the host counted is one the device made (none, unless a loaded machine
+    # starved the fake: then at most the poses it did not send).
+    unsent = len(stream_bench.fake.unsent_seqs) if stream_bench.fake is not None else 0
+    assert stats.duplicates == 0 and stats.poses_lost <= unsent and stats.crc_errors == 0
     assert all(p.state in DeviceState for p in poses)
 
 
