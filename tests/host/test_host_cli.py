@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -155,7 +156,11 @@ def test_monitor_shows_the_stream(pty_fake: Bench, capsys: pytest.CaptureFixture
     last = out.strip().split("\n\n")[-1]
     assert "state     READY" in last
     assert "body vx +0.500 vy +0.000 m/s" in last  # the fake drives forward at 0.5 m/s
-    assert "lost 0" in last and "Hz" in last and "clock" in last
+    assert "Hz" in last and "clock" in last
+    # No loss but the fake's own (a loaded machine that starves it makes it skip poses).
+    lost = re.search(r"lost (\d+)", last)
+    assert lost is not None and pty_fake.fake is not None, last
+    assert int(lost[1]) <= len(pty_fake.fake.unsent_seqs), last
 
 
 def _spawn(argv: list[str], tmp_path: Path) -> subprocess.Popen[bytes]:
