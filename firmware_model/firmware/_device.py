@@ -174,6 +174,7 @@ _CLEAR_LATCHED = int(TICK.clear_latched)
 _POSE_FRAME_COST = _FRAME_COST[POSE.type_id]
 #: A value streamed as int32 that sits at one of these was clamped to it (SSAT #32).
 _I32_LIMITS = (INT32_MAX, INT32_MIN)
+_SERIAL = Link.SERIAL  # (an enum class attribute costs a lookup per tick)
 _VELOCITY = int(StreamContent.VELOCITY)
 _RAW = int(StreamContent.RAW)
 
@@ -516,7 +517,7 @@ class Firmware:
         if x_um in _I32_LIMITS or y_um in _I32_LIMITS:  # clamped to int32 (SSAT #32)
             status |= _CLAMPED
         pose = (seq, t_us & MASK32, status, x_um, y_um, heading)
-        if self.options.link is Link.SERIAL:
+        if self.options.link is _SERIAL:
             cycles, queued = self._stream_serial(pose)
         else:
             cycles, queued = self._stream_can(pose)
@@ -531,7 +532,7 @@ class Firmware:
         tick: (cycles, whether the group was queued). ``pose``: pose_seq, t_us (32 bits),
         status, x_um, y_um, heading_ba32."""
         content = self._stream_content
-        fseq = self._tx_seq[Link.SERIAL]
+        fseq = self._tx_seq[_SERIAL]
         if content & (_VELOCITY | _RAW):
             data, frames, cycles = self._serial_group(content, fseq, pose)
         else:
@@ -539,7 +540,7 @@ class Firmware:
         tx = self.serial_tx
         if not tx.put(data, reply=False):
             return cycles, False
-        self._tx_seq[Link.SERIAL] = (fseq + frames) & 0xFF
+        self._tx_seq[_SERIAL] = (fseq + frames) & 0xFF
         tx.counters.frames += frames
         self.mcu.cpu.at_end(tx.kick)
         return cycles + _KICK, True

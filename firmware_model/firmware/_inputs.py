@@ -144,7 +144,8 @@ class ExtiEncoders:
 
     def counts(self) -> tuple[int, int]:
         """Both hardware-sense counters (read together with interrupts masked)."""
-        return self.decoders[0].count, self.decoders[1].count
+        dx, dy = self.decoders
+        return dx.count, dy.count
 
     # ---- batch form (ExtiBatchHandler) ----------------------------------------------------
 

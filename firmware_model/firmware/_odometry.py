@@ -110,6 +110,9 @@ class BiasState(enum.IntEnum):
     ESTIMATED = 2  #: the start-up estimate is in use
 
 
+_ESTIMATING = BiasState.ESTIMATING  # (an enum class attribute costs a lookup per step)
+
+
 class PoseRaw(NamedTuple):
     """The ``pose`` message's pose fields as raw integers."""
 
@@ -387,7 +390,7 @@ class FixedOdometry:
         """
         d = self._d
         cycles, nx, ny, g = self._step_inputs(count_x, count_y)
-        if self._bias_state == BiasState.ESTIMATING:
+        if self._bias_state is _ESTIMATING:
             return cycles + self._bias_step_update(g, nx, ny)
 
         lo, hi = INT64_MIN, INT64_MAX
@@ -510,7 +513,7 @@ class FixedOdometry:
         """:meth:`step` written with the integer helpers, as the C port follows it."""
         d = self._d
         cycles, nx, ny, g = self._step_inputs(count_x, count_y)
-        if self._bias_state == BiasState.ESTIMATING:
+        if self._bias_state is _ESTIMATING:
             return cycles + self._bias_step_update(g, nx, ny)
 
         phi = mul32x64(d.gyro_scale_q30, g - self._bias_step, 30)  # BA64 delta
@@ -693,7 +696,7 @@ class FixedOdometry:
     @property
     def estimating(self) -> bool:
         """The core is averaging the gyro bias (the device's BIAS_ESTIMATION state)."""
-        return self._bias_state == BiasState.ESTIMATING
+        return self._bias_state is _ESTIMATING
 
     def flags(self) -> int:
         """The status-word flags this core owns (StatusFlag bits).

@@ -30,7 +30,8 @@ from __future__ import annotations
 
 from bisect import bisect_left
 from collections.abc import Callable
-from itertools import pairwise
+from itertools import islice
+from operator import sub
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -256,10 +257,16 @@ class Usart:
                 f"{self.name}: byte at cycle {first} is in the past or out of order "
                 f"(now {self._core.now}, last scheduled {self._rx_last})"
             )
-        # A few bytes (one gyro frame per 1 ms window) cost less in Python than in numpy.
-        if n > 1 and (
-            np.any(cyc[1:] <= cyc[:-1]) if n > _SMALL else any(b <= a for a, b in pairwise(cyc_l))
-        ):
+        # The gaps between the bytes; a few bytes (one gyro frame per 1 ms window) cost less
+        # in Python than in numpy.
+        gaps: list[int] | NDArray[np.int64]
+        if n <= _SMALL:
+            gaps = list(map(sub, islice(cyc_l, 1, None), cyc_l))
+            least, most = (min(gaps), max(gaps)) if gaps else (1, 0)
+        else:
+            gaps = np.diff(cyc)
+            least, most = int(gaps.min()), int(gaps.max())
+        if least <= 0:
             raise ScheduleError(f"{self.name}: byte cycles must be strictly increasing")
         if first - self.char_cycles < self._idle_decided:
             raise ScheduleError(
@@ -287,12 +294,15 @@ class Usart:
         c2 = 2 * self.char_cycles
         if self._idle_last is not None and first - self._idle_last[0] < c2:
             self._core.cancel(self._idle_last[1])
-        if n > _SMALL:
-            ends = np.flatnonzero(np.diff(cyc) >= c2).tolist()
-            ends.append(n - 1)
+        if most >= c2:
+            ends: list[int] = (
+                np.flatnonzero(gaps >= c2).tolist()
+                if isinstance(gaps, np.ndarray)
+                else [i for i, gap in enumerate(gaps) if gap >= c2]
+            )
         else:
-            ends = [i for i in range(n - 1) if cyc_l[i + 1] - cyc_l[i] >= c2]
-            ends.append(n - 1)
+            ends = []  # (the common case: one frame's bytes back to back)
+        ends.append(n - 1)
         core = self._core
         char = self.char_cycles
         for i in ends:
