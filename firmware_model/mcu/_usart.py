@@ -529,11 +529,11 @@ class Usart:
                 break
         if not firsts:
             return np.zeros(0, np.int64), b""
+        if len(firsts) == 1:  # (the common case: one transfer's bytes)
+            first, c, k = firsts[0], chars[0], counts[0]
+            return np.arange(first, first + c * k, c, dtype=np.int64), out_d[0]
         # One arange for every run: completion j of run r is firsts[r] + chars[r] * j.
-        total = sum(counts)
-        idx = np.arange(total, dtype=np.int64)
-        if len(firsts) == 1:
-            return firsts[0] + chars[0] * idx, out_d[0]
+        idx = np.arange(sum(counts), dtype=np.int64)
         start = np.repeat(np.cumsum([0, *counts[:-1]]), counts)
         base = np.repeat(np.asarray(firsts, np.int64), counts)
         step = np.repeat(np.asarray(chars, np.int64), counts)
