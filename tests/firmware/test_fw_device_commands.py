@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from firmware_model.firmware import BoardOptions
@@ -30,6 +30,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from test_fw_device_bench import HZ, MS, Board
 
 KX = PARAMS_BY_NAME["k_x"]
+_RESET = BY_NAME["reset"].type_id
+_REBOOT = bytes([ResetKind.REBOOT])
 
 
 def _every_request(board: Board, seq0: int) -> dict[int, set[str]]:
@@ -284,6 +286,8 @@ def test_requests_over_the_can_tunnel() -> None:
 
 
 @settings(max_examples=40, deadline=None)
+@example(frames=[(_RESET, _REBOOT), (0, b"")])  # a restart drops what is queued behind it
+@example(frames=[(_RESET, _REBOOT), (0x46, b"")])
 @given(
     st.lists(
         st.tuples(
@@ -306,8 +310,17 @@ def test_any_crc_valid_frame_is_answered_or_ignored_never_a_crash(
             expect.append(seq)
     board.run_ms(40)  # long enough for a save_config on the small flash pages
     got = sorted(f.fields["req_seq"] for f in board.replies())
-    assert got == expect  # one reply for every request-range frame, none for the others
-    assert board.fw.counters.not_requests == len(frames) - len(expect)
+    reboot = next(
+        (seq for seq, (t, p) in enumerate(frames) if t == _RESET and p[:1] == _REBOOT), None
+    )
+    if reboot is None:
+        assert got == expect  # one reply for every request-range frame, none for the others
+        assert board.fw.counters.not_requests == len(frames) - len(expect)
+    else:
+        # `reset REBOOT` restarts once its ACK has left: every request up to it is answered;
+        # those still queued behind it go with the restart (and the counters start afresh).
+        upto = [seq for seq in expect if seq <= reboot]
+        assert got[: len(upto)] == upto and got == expect[: len(got)]
     assert board.mcu.halted is None
 
 
