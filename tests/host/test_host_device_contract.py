@@ -337,8 +337,15 @@ def test_dropped_poses_are_counted_by_sequence_gap(fake_bench: Bench) -> None:
             poses = [first] + [sub.get() for _ in range(20)]
         stats = dev.stats()
     gaps = [p.lost_before for p in poses if p.lost_before]
-    assert gaps == [7]
-    assert stats.poses_lost == fake.poses_dropped == 7
+    # A fake starved by a loaded machine skips poses of its own (fake.unsent_seqs): the host
+    # counts those too, and nothing else.
+    unsent = set(fake.unsent_seqs)
+    in_window = {s for s in unsent if poses[0].seq < s < poses[-1].seq}
+    assert sum(gaps) == 7 + len(in_window), (gaps, sorted(in_window))
+    if not in_window:
+        assert gaps == [7]
+    assert fake.poses_dropped == 7
+    assert 7 <= stats.poses_lost <= 7 + len(unsent)
 
 
 def test_latest_callbacks_and_stats(bench: Bench) -> None:
