@@ -314,11 +314,57 @@ class _Estimate:
         self._pending = [(t_us[done:], x[done:], y[done:], h[done:])] if done < t_us.size else []
 
 
+#: How long the CPUs' idle time is sampled to find a spare core, s.
+IDLE_SAMPLE_S = 0.05
+#: Idle cores that make one to spare: a core for this process and at least half of one for the
+#: world's (it takes about a third of the rig's CPU time).
+IDLE_CORES_NEEDED = 1.5
+
+
+def _cpu_jiffies(path: str = "/proc/stat") -> tuple[int, int] | None:
+    """(idle, total) time of all CPUs from Linux's ``/proc/stat`` in clock ticks, or None
+    where there is no such file."""
+    try:
+        with open(path, "rb") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if len(fields) < 5 or fields[0] != b"cpu":
+        return None
+    # user nice system idle iowait irq softirq steal (guest time is inside user and nice)
+    ticks = [int(v) for v in fields[1:9]]
+    return ticks[3] + ticks[4], sum(ticks)
+
+
+def idle_cores(sample_s: float = IDLE_SAMPLE_S, path: str = "/proc/stat") -> float | None:
+    """Cores idle over the next ``sample_s`` seconds (0 .. the number of cores), or None
+    where the CPUs' times cannot be read."""
+    before = _cpu_jiffies(path)
+    if before is None:
+        return None
+    time.sleep(sample_s)
+    after = _cpu_jiffies(path)
+    if after is None or after[1] <= before[1]:
+        return None
+    return (os.cpu_count() or 1) * (after[0] - before[0]) / (after[1] - before[1])
+
+
 def spare_core() -> bool:
-    """Whether this machine has a core to spare for the world's process: more than one core,
-    and a one-minute load average at least one core below their number."""
+    """Whether this machine has a core to spare for the world's process: more than one core
+    and, sampled now, IDLE_CORES_NEEDED of them idle (where the CPUs' times cannot be read, a
+    one-minute load average at least one core below their number).
+
+    Sampled rather than averaged: a 2-core machine that has run nothing but this program for
+    the last minute shows a load average of about 1 from this program alone, yet has a core
+    to spare.
+    """
     cores = os.cpu_count() or 1
-    return cores > 1 and os.getloadavg()[0] <= cores - 1
+    if cores < 2:
+        return False
+    idle = idle_cores()
+    if idle is None:
+        return os.getloadavg()[0] <= cores - 1
+    return idle >= IDLE_CORES_NEEDED
 
 
 def _unwrap_steps(values: I64, bits: int) -> I64:
