@@ -575,41 +575,35 @@ class FixedOdometry:
         """
         d = self._d
         turning = omega_uradps >= STALL_MIN_OMEGA_URADPS or -omega_uradps >= STALL_MIN_OMEGA_URADPS
+        self._stall_wheel(0, nx, d.stall_lever_x_um, d.stall_travel_x_q32, phi_rad, turning)
+        self._stall_wheel(1, ny, d.stall_lever_y_um, d.stall_travel_y_q32, phi_rad, turning)
         moved = self._stall_moved
         travel = self._stall_travel
-        m = moved[0] + nx
-        if m > STALL_COUNTS or m < -STALL_COUNTS:
-            moved[0] = 0
-            travel[0] = 0
-            self._stalled[0] = False
-        else:
-            moved[0] = m
-            if turning:
-                e = (d.stall_lever_x_um * phi_rad + _R30) >> 30
-                t = travel[0] + (e if e >= 0 else -e)
-                if t >= d.stall_travel_x_q32:
-                    t = d.stall_travel_x_q32
-                    if not self._stalled[0]:
-                        self._stalled[0] = True
-                        self.stalls[0] += 1
-                travel[0] = t
-        m = moved[1] + ny
-        if m > STALL_COUNTS or m < -STALL_COUNTS:
-            moved[1] = 0
-            travel[1] = 0
-            self._stalled[1] = False
-        else:
-            moved[1] = m
-            if turning:
-                e = (d.stall_lever_y_um * phi_rad + _R30) >> 30
-                t = travel[1] + (e if e >= 0 else -e)
-                if t >= d.stall_travel_y_q32:
-                    t = d.stall_travel_y_q32
-                    if not self._stalled[1]:
-                        self._stalled[1] = True
-                        self.stalls[1] += 1
-                travel[1] = t
         self._stall_clean = not (moved[0] or moved[1] or travel[0] or travel[1])
+
+    def _stall_wheel(
+        self, i: int, n: int, lever_um: int, travel_max_q32: int, phi_rad: int, turning: bool
+    ) -> None:
+        """One wheel's part of :meth:`_stall_check`: wheel ``i`` (0 X, 1 Y) moved ``n`` counts
+        this step; its stall lever (um) and the travel that makes it stalled (STEP_Q32)."""
+        moved = self._stall_moved
+        travel = self._stall_travel
+        m = moved[i] + n
+        if m > STALL_COUNTS or m < -STALL_COUNTS:
+            moved[i] = 0
+            travel[i] = 0
+            self._stalled[i] = False
+            return
+        moved[i] = m
+        if turning:
+            e = (lever_um * phi_rad + _R30) >> 30
+            t = travel[i] + (e if e >= 0 else -e)
+            if t >= travel_max_q32:
+                t = travel_max_q32
+                if not self._stalled[i]:
+                    self._stalled[i] = True
+                    self.stalls[i] += 1
+            travel[i] = t
 
     @property
     def stalled(self) -> tuple[bool, bool]:
