@@ -6,3 +6,6 @@ Subpackages keep the three apart so the firmware never reads ground truth:
 - ``firmware_model.firmware``: the fixed-point positioning firmware that runs on the MCU model;
 - ``firmware_model.world``: robot base, passive omni wheels, encoders and the fiber-optic gyro.
 """
+
+# With OPWS_PURE_PYTHON=1 the subpackages' compiled modules are imported from their source.
+import protocol._native  # noqa: F401

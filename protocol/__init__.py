@@ -10,6 +10,8 @@ Example:
     {'token': 7}
 """
 
+# First: with OPWS_PURE_PYTHON=1 the modules below are imported from their source.
+from protocol import _native  # noqa: F401
 from protocol.can import (
     CAN_BY_NAME,
     CAN_MESSAGES,

@@ -9,7 +9,7 @@ uses 64x64->128 products and uint64 divisions, see docs/fixed_point.md).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from firmware_model.firmware._intmath import (
     MASK64,
@@ -141,7 +141,7 @@ class Derived:
 
     def as_dict(self) -> dict[str, int]:
         """Every constant by name (bools as 0/1), for the vector file."""
-        return {k: int(v) for k, v in self.__dict__.items()}
+        return {f.name: int(getattr(self, f.name)) for f in fields(self)}
 
 
 def wheel_constant(diameter_um: int, k_q30: int, counts_per_rev: int) -> tuple[int, int]:

@@ -24,11 +24,13 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
-#: The measured table (``opws cycles --write``).
-TABLE_PATH = Path(__file__).with_name("cycles_m4.json")
+#: The measured table (``opws cycles --write``): found through the package, not ``__file__``,
+#: which a compiled build sets to the place of its shared library.
+TABLE_PATH = Path(str(files("firmware_model.firmware").joinpath("cycles_m4.json")))
 
 
 def _load() -> dict[str, Any]:

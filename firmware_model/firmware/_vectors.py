@@ -17,6 +17,7 @@ import math
 import random
 import struct
 from collections.abc import Mapping
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -345,7 +346,7 @@ def generate(seed: int = 1) -> dict[str, Any]:
         "format": FORMAT,
         "version": VERSION,
         "seed": seed,
-        "q_formats": [f.__dict__ for f in Q_FORMATS],
+        "q_formats": [asdict(f) for f in Q_FORMATS],
         "rounding": ROUNDING,
         "constants": constants(),
         "sin_table_q62": list(SIN_TABLE_Q62),

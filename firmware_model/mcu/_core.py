@@ -98,6 +98,20 @@ class _Frame:
         self.deferred: list[tuple[int, int, Callable[[], None]]] | None = None
 
 
+def _cost_of(returned: object, exc: int) -> int:
+    """A handler's cycle cost that is not a plain int >= 1: an int subclass such as
+    :class:`Cost` is taken as it is; anything else is a :class:`HandlerError`."""
+    if not isinstance(returned, int) or isinstance(returned, bool):
+        raise HandlerError(
+            f"handler of {irq_name(exc - 16)} returned {returned!r}: expected its cycle cost"
+        )
+    if returned < 1:
+        raise HandlerError(
+            f"handler of {irq_name(exc - 16)} returned {returned} cycles: expected at least 1"
+        )
+    return returned
+
+
 class Core:
     """Clock, event heap, NVIC and CPU occupancy of one MCU."""
 
@@ -313,16 +327,10 @@ class Core:
         handler = self._handlers[exc]
         if handler is None:
             raise HandlerError(f"{irq_name(exc - 16)} was taken but has no handler registered")
-        cost = handler()
-        if type(cost) is not int or cost < 1:  # (one test for the common case)
-            if not isinstance(cost, int) or isinstance(cost, bool):
-                raise HandlerError(
-                    f"handler of {irq_name(exc - 16)} returned {cost!r}: expected its cycle cost"
-                )
-            if cost < 1:
-                raise HandlerError(
-                    f"handler of {irq_name(exc - 16)} returned {cost} cycles: expected at least 1"
-                )
+        # (Taken as ``object``: the compiled build checks a value against its declared type,
+        # and a handler that breaks its contract must get a HandlerError, not a TypeError.)
+        returned: object = handler()
+        cost = returned if type(returned) is int and returned >= 1 else _cost_of(returned, exc)
         frame.cost = cost
         self.st_body[exc] += cost
         if frame.deferred is None:
@@ -487,8 +495,12 @@ class Core:
         With ``stop_on_sleep``, return right after the CPU next goes to sleep (``now`` is then
         that cycle, whose inputs are still to be processed).
         """
-        if self.halted is not None:
-            raise McuHalted(f"the MCU halted at cycle {self.halt_cycle}: {self.halted}")
+        # (A local, not the attribute: a check of the attribute here would narrow it to None
+        # for the whole loop in mypy's eyes, and the compiled build then rejects the reason
+        # that a handler's halt sets.)
+        reason = self.halted
+        if reason is not None:
+            raise McuHalted(f"the MCU halted at cycle {self.halt_cycle}: {reason}")
         if isinstance(until, bool) or not isinstance(until, int):
             raise ValueError(f"expected an integer cycle, got {until!r}")
         if until >= NEVER:

@@ -29,6 +29,7 @@ not seen.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -751,9 +752,9 @@ class Rig:
             "encoders": fw.encoder_counters(),
             "serial_parser": fw.serial_parser.counters.as_dict(),
             "can_parser": fw.can_parser.counters.as_dict(),
-            "serial_tx": vars(fw.serial_tx.counters).copy(),
-            "can_tx": vars(fw.can_tx.counters).copy(),
-            "store": vars(fw.store.counters).copy(),
+            "serial_tx": asdict(fw.serial_tx.counters),
+            "can_tx": asdict(fw.can_tx.counters),
+            "store": asdict(fw.store.counters),
             "bias": {
                 "state": bias.state.name,
                 "steps_done": bias.steps_done,

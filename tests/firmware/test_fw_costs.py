@@ -22,25 +22,29 @@ from firmware_model.firmware import (
 )
 from firmware_model.firmware import _costs as costs
 
-PRIMITIVES = {
-    _intmath.mul64.__code__: "mul64",
-    _intmath.mac64.__code__: "mac64",
-    _intmath.mul32x64.__code__: "mul32x64",
-    _intmath.mac32x64.__code__: "mac32x64",
-    _trig.sin_cos_q62.__code__: "sin_cos",
-    _trig.sin_cos_q62_reference.__code__: "sin_cos",
-}
+def _primitives() -> dict[Any, str]:
+    """The arithmetic primitives' code objects (of the Python source: the tests that count
+    their calls are marked ``pure_python``)."""
+    return {
+        _intmath.mul64.__code__: "mul64",
+        _intmath.mac64.__code__: "mac64",
+        _intmath.mul32x64.__code__: "mul32x64",
+        _intmath.mac32x64.__code__: "mac32x64",
+        _trig.sin_cos_q62.__code__: "sin_cos",
+        _trig.sin_cos_q62_reference.__code__: "sin_cos",
+    }
 
 
 def _count_direct_calls(caller: Callable[..., Any], fn: Callable[[], object]) -> Counter[str]:
     """Calls of the arithmetic primitives made directly by ``caller``'s code while ``fn`` runs."""
     counts: Counter[str] = Counter()
     caller_code = caller.__code__
+    primitives = _primitives()
 
     def profile(frame: FrameType, event: str, _arg: object) -> None:
         back = frame.f_back
-        if event == "call" and frame.f_code in PRIMITIVES and back and back.f_code is caller_code:
-            counts[PRIMITIVES[frame.f_code]] += 1
+        if event == "call" and frame.f_code in primitives and back and back.f_code is caller_code:
+            counts[primitives[frame.f_code]] += 1
 
     sys.setprofile(profile)
     try:
@@ -50,6 +54,7 @@ def _count_direct_calls(caller: Callable[..., Any], fn: Callable[[], object]) ->
     return counts
 
 
+@pytest.mark.pure_python
 @pytest.mark.parametrize("method", [0, 1, 2])
 @pytest.mark.parametrize("point", [0, 1])
 def test_step_operation_counts_match_the_declaration(method: int, point: int) -> None:
@@ -75,6 +80,7 @@ def test_step_operation_counts_match_the_declaration(method: int, point: int) ->
     )
 
 
+@pytest.mark.pure_python
 def test_sin_cos_operation_counts() -> None:
     counts = _count_direct_calls(
         _trig.sin_cos_q62_reference, lambda: _trig.sin_cos_q62_reference(123456789 << 30)

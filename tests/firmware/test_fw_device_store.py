@@ -89,6 +89,7 @@ def test_requests_during_a_save_get_busy_or_are_served() -> None:
     assert board.fw.reboots == 0
 
 
+@pytest.mark.pure_python  # (patches a method of the flash model)
 def test_a_refused_flash_write_is_a_flash_error_and_the_old_config_survives() -> None:
     board = Board(image=_image([(KX.default + 5, 1), None]), layout=SMALL, gyro=False)
     board.run_ms(2)

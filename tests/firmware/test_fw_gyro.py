@@ -145,14 +145,19 @@ def test_chunked_equals_bytewise(cuts: list[int], seed: int) -> None:
     assert a.counters == b.counters
 
 
-class _ByteInsideFrames(GyroReceiver):
+def _byte_inside_frames(sink: _Sink) -> GyroReceiver:
     """The chunk path with the bytes inside a frame taken one by one (as before the bulk
-    collect): the reference the bulk collect is compared with."""
+    collect): the reference the bulk collect is compared with (a subclass of the receiver,
+    so the test is marked ``pure_python``)."""
 
-    def _collect(self, data: bytes, at: int, k: int) -> int:
-        return sum(self._consume(byte) for byte in data[at : at + k])
+    class _ByteInsideFrames(GyroReceiver):
+        def _collect(self, data: bytes, at: int, k: int) -> int:
+            return sum(self._consume(byte) for byte in data[at : at + k])
+
+    return _ByteInsideFrames(sink)
 
 
+@pytest.mark.pure_python
 @fuzz(60)
 @given(st.lists(st.integers(1, 50), min_size=1, max_size=80), st.integers(0, 2**32))
 def test_bulk_collect_costs_what_the_byte_path_costs(cuts: list[int], seed: int) -> None:
@@ -160,7 +165,7 @@ def test_bulk_collect_costs_what_the_byte_path_costs(cuts: list[int], seed: int)
     chunk terms, deltas and counters per chunk as bytes taken one by one (the C core's loop)."""
     stream = _noisy_stream(seed, false_starts=True)
     a_sink, b_sink = _Sink(), _Sink()
-    a, b = _ByteInsideFrames(a_sink), GyroReceiver(b_sink)
+    a, b = _byte_inside_frames(a_sink), GyroReceiver(b_sink)
     pos = 0
     for cut in [*cuts, len(stream)]:
         chunk = stream[pos : pos + cut]
