@@ -12,8 +12,8 @@ when any of these holds:
 - ``OPWS_PURE_PYTHON=1`` is set at install time;
 - the install is editable (``pip install -e .``) and ``OPWS_COMPILE=1`` is not set: compiled
   modules in a working tree would hide every later edit of their source;
-- mypyc is missing from the build environment, or a module fails to compile (no C compiler:
-  each extension is optional).
+- mypyc is missing from the build environment or fails (a type error it cannot compile), or
+  a C extension fails to build (no C compiler: each extension is optional).
 """
 
 from __future__ import annotations
@@ -86,9 +86,13 @@ def _extensions() -> list[Any]:
     # (protocol/_compiled__mypyc), not beside the packages as a top-level module of its own
     # (which an editable install cannot import). A compiled module's __file__ then names a
     # place under protocol/: data files are found through importlib.resources instead.
-    exts = mypycify(
-        compiled_sources(), opt_level="2", multi_file=True, group_name="protocol._compiled"
-    )
+    try:
+        exts = mypycify(
+            compiled_sources(), opt_level="2", multi_file=True, group_name="protocol._compiled"
+        )
+    except (Exception, SystemExit) as exc:  # mypyc exits on a type error it cannot compile
+        print(f"opws: mypyc failed ({exc!r}): building pure Python", file=sys.stderr)
+        return []
     for ext in exts:
         ext.optional = True  # no compiler: the module stays Python
         # mypyc writes a dotted group's headers into build/<package>/ but includes them from

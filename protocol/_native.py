@@ -65,11 +65,21 @@ def compiled(module: ModuleType) -> bool:
 
 
 def build_name() -> str:
-    """``compiled`` when the MCU kernel runs as C (the run path's first module), else
-    ``pure Python`` (for ``opws --version`` and the benchmarks' headers)."""
-    from firmware_model.mcu import _core
+    """``compiled`` when the MCU kernel (the run path's first module) would be imported from a
+    C extension, else ``pure Python`` (found without importing the model: ``opws --version``
+    stays quick)."""
+    if pure_python_requested():
+        return "pure Python"
+    import firmware_model
 
-    return "compiled" if compiled(_core) else "pure Python"
+    mcu = Path(firmware_model.__file__).parent / "mcu"
+    spec = importlib.machinery.PathFinder.find_spec("firmware_model.mcu._core", [str(mcu)])
+    loader = spec.loader if spec is not None else None
+    return (
+        "compiled"
+        if isinstance(loader, importlib.machinery.ExtensionFileLoader)
+        else ("pure Python")
+    )
 
 
 install()

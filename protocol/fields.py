@@ -108,7 +108,7 @@ class Field:
             text = f"{self.raw_min * self.scale:.12g}..{self.raw_max * self.scale:.12g}"
         return f"{text} {self.unit}".rstrip()
 
-    def to_raw(self, value: Number, where: str = "") -> int:
+    def to_raw(self, value: object, where: str = "") -> int:
         """Convert a value (SI when scaled) to its raw integer, refusing what does not fit.
 
         Args:
@@ -142,7 +142,7 @@ class Field:
             raise FieldRangeError(f"{label}: expected {self.range_text()}, got {value!r}")
         return int(raw)
 
-    def check_raw(self, raw: int, where: str = "") -> int:
+    def check_raw(self, raw: object, where: str = "") -> int:
         """Check a raw integer against the field's range (wrapping where the field wraps)."""
         label = f"{where}.{self.name}" if where else self.name
         if isinstance(raw, bool) or not isinstance(raw, int):

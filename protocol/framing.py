@@ -63,7 +63,9 @@ def crc32(data: bytes | bytearray | memoryview) -> int:
     return zlib.crc32(data)
 
 
-def _values_to_raw(msg: Message, values: Mapping[str, Number], scaled: bool) -> list[int]:
+def _values_to_raw(msg: Message, values: Mapping[str, Any], scaled: bool) -> list[int]:
+    # (Values as Any: a caller's wrong value must reach the field's check and its
+    # FieldRangeError, not a TypeError of the compiled build's own type check.)
     missing = [f.name for f in msg.fields if f.name not in values]
     extra = [k for k in values if k not in msg.field_names]
     if missing or extra:

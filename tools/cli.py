@@ -68,11 +68,24 @@ def _top_parser() -> argparse.ArgumentParser:
         description="opws: positioning subsystem simulator, host library and HIL bench.",
         epilog="Run 'opws COMMAND --help' for the options of one command.",
     )
-    parser.add_argument("--version", action="version", version=f"opws {_version()}")
+    parser.add_argument("--version", action=_Version, help="show the version and the build")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_module, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
     return parser
+
+
+class _Version(argparse.Action):
+    """``--version``: the package's version and which build runs (found only when asked)."""
+
+    def __init__(self, option_strings: list[str], dest: str, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_args: object, **_kw: object) -> None:
+        from protocol._native import build_name
+
+        print(f"opws {_version()} ({build_name()})")
+        parser.exit()
 
 
 def _version() -> str:

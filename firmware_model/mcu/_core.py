@@ -125,7 +125,9 @@ class Core:
         self._prio = [0] * n
         self._rank = [e for e in range(n)]  # priority * 256 + exception number
         self._enabled = [False] * n
-        self._handlers: list[Handler | None] = [None] * n
+        # (Each returns its cycle cost, a Handler; held as returning ``object`` so that the
+        # compiled build does not turn a broken contract into a TypeError: see _start.)
+        self._handlers: list[Callable[[], object] | None] = [None] * n
         self._batch: list[Any] = [None] * n
         self._level = [False] * n
         self._pending: dict[int, int] = {}  # exception -> cycle its pending bit was set
@@ -327,9 +329,9 @@ class Core:
         handler = self._handlers[exc]
         if handler is None:
             raise HandlerError(f"{irq_name(exc - 16)} was taken but has no handler registered")
-        # (Taken as ``object``: the compiled build checks a value against its declared type,
-        # and a handler that breaks its contract must get a HandlerError, not a TypeError.)
-        returned: object = handler()
+        # (An ``object``: the compiled build checks a value against its declared type, and a
+        # handler that breaks its contract must get a HandlerError, not a TypeError.)
+        returned = handler()
         cost = returned if type(returned) is int and returned >= 1 else _cost_of(returned, exc)
         frame.cost = cost
         self.st_body[exc] += cost

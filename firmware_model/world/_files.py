@@ -16,6 +16,7 @@ Files (all in one directory):
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -164,7 +165,7 @@ def write_run(
             "duration_s": end / clock,
             "initial_levels": dict(zip(("X.A", "X.B", "Y.A", "Y.B"), INITIAL_LEVELS, strict=True)),
             "start_pose": dict(zip(("x_m", "y_m", "heading_rad"), world.start_pose, strict=True)),
-            "end": last_end.__dict__,
+            "end": asdict(last_end),
             "totals": totals,
             "nominal_config": world.nominal_config(),
             "true_calibration": world.true_calibration(),

@@ -7,6 +7,7 @@ import json
 import random
 import re
 import subprocess
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -206,7 +207,7 @@ def test_pose_frame_matches_the_protocol_encoder(host: HostCore) -> None:
         want = encode("pose", fields, seq=seq, scaled=False)
         assert host.pose_frame(seq, *fields.values()) == want
     vectors = json.loads(
-        (Path(encode.__code__.co_filename).parent / "test_vectors.json").read_text()
+        files("protocol").joinpath("test_vectors.json").read_text(encoding="utf-8")
     )
     for v in vectors:
         if v["name"].split("/")[0] == "pose":

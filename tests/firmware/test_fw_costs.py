@@ -22,6 +22,7 @@ from firmware_model.firmware import (
 )
 from firmware_model.firmware import _costs as costs
 
+
 def _primitives() -> dict[Any, str]:
     """The arithmetic primitives' code objects (of the Python source: the tests that count
     their calls are marked ``pure_python``)."""

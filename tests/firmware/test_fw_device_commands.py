@@ -9,7 +9,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from firmware_model.firmware import BoardOptions
+from firmware_model.firmware import BoardOptions, Link
 from firmware_model.mcu import FlashLayout
 from protocol import (
     BY_NAME,
@@ -273,7 +273,7 @@ def test_reset_defaults_and_reboot() -> None:
 
 
 def test_requests_over_the_can_tunnel() -> None:
-    board = Board({"bias_time_ms": 0}, options=BoardOptions(link="can"))
+    board = Board({"bias_time_ms": 0}, options=BoardOptions(link=Link.CAN))
     board.run_ms(3)
     board.request("ping", {"token": 77}, 5)
     board.request("get_config", {"param_id": 99}, 6)

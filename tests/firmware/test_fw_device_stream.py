@@ -8,7 +8,7 @@ import sys
 from fractions import Fraction
 from pathlib import Path
 
-from firmware_model.firmware import IRQ_PRIORITIES, BoardOptions
+from firmware_model.firmware import IRQ_PRIORITIES, BoardOptions, Link
 from firmware_model.firmware import _costs as costs
 from firmware_model.firmware import _devcosts as device_costs
 from firmware_model.firmware._wire import MM_CLAMP_HI_UM, MM_CLAMP_LO_UM, mm_from_um
@@ -102,7 +102,7 @@ def _groups(board: Board) -> list[list[CanFrame]]:
 
 
 def test_can_stream_sends_whole_groups_in_order_with_pose_sync_every_16th() -> None:
-    board = Board({"bias_time_ms": 0, "stream_content": 7}, options=BoardOptions(link="can"))
+    board = Board({"bias_time_ms": 0, "stream_content": 7}, options=BoardOptions(link=Link.CAN))
     board.run_ms(70)
     groups = _groups(board)[:-1]  # the last group may still be on the bus
     assert len(groups) >= 64
@@ -136,7 +136,7 @@ def test_can_stream_sends_whole_groups_in_order_with_pose_sync_every_16th() -> N
 def test_can_pose_sync_comes_every_second_at_a_low_rate() -> None:
     """At 4 poses a second the sequence rule would give one sync in 4 s: the one-second rule
     gives one with every 4th pose (t_us 1 s after the last sync)."""
-    board = Board({"bias_time_ms": 0, "stream_divider": 250}, options=BoardOptions(link="can"))
+    board = Board({"bias_time_ms": 0, "stream_divider": 250}, options=BoardOptions(link=Link.CAN))
     board.run_ms(3400)
     synced = [(p.pose_seq, p.t_us_full) for p in board.can_poses if p.pose_seq is not None]
     assert [s for s, _ in synced] == [0, 4, 8, 12]
@@ -163,7 +163,7 @@ def test_a_position_beyond_the_int32_field_is_clamped_and_flagged() -> None:
 def test_can_overflow_drops_whole_groups() -> None:
     board = Board(
         {"bias_time_ms": 0, "stream_content": 7},
-        options=BoardOptions(link="can", can_bitrate=250_000),
+        options=BoardOptions(link=Link.CAN, can_bitrate=250_000),
     )
     board.run_ms(150)
     c = board.fw.counters

@@ -4,6 +4,7 @@ feeding, byte for byte, with commands, releases, host requests and a power cut m
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -130,7 +131,7 @@ def test_the_hand_out_is_the_chunk_a_board_needs() -> None:
                 w.command(0.2, 0.1, 0.5)
         c = a.advance(until)
         h = b.hand_out(until)
-        for name in vars(h):
+        for name in (f.name for f in fields(h)):
             assert np.array_equal(getattr(h, name), getattr(c, name)), name
         if k % 3 == 0:
             assert b.truth_now == c.end == a.truth_now

@@ -55,6 +55,7 @@ def test_idle_cores_is_none_without_cpu_times(tmp_path: Path) -> None:
     assert idle_cores(0.0, path=str(tmp_path / "garbage")) is None
 
 
+@pytest.mark.pure_python  # (patches idle_cores, which compiled code calls directly)
 def test_a_core_is_spare_by_what_is_idle_now_not_by_the_load_average(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

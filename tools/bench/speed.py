@@ -333,6 +333,9 @@ def measure(opts: Options, say: Callable[[str], None] = print) -> dict[str, Any]
     cpu: dict[str, list[float]] = {k: [] for k in KEYS[:4]}
     decode = _decode_rates(opts.decode_frames)
     dec_runs: list[tuple[float, float, float]] = []
+    from protocol._native import build_name
+
+    say(f"build: {build_name()} (opws --version; OPWS_PURE_PYTHON=1 runs the .py sources)")
     say(f"speed: {opts.repeats} interleaved repeats (reference, fast, fast 1 ms, world, decode)")
     for rep in range(opts.repeats):
         for key, rtf in (
@@ -375,6 +378,7 @@ def measure(opts: Options, say: Callable[[str], None] = print) -> dict[str, Any]
     p50, p99, n = _latency(opts.latency_s)
     figures["latency_p50_ms"], figures["latency_p99_ms"] = round(p50, 3), round(p99, 3)
     notes["latency_samples"] = n
+    notes["build"] = build_name()
     say(f"memory: free-running simulation, 1 min and {opts.memory_minutes:g} min (subprocesses)")
     base_minutes = min(1.0, opts.memory_minutes)
     short = _child("sim_memory", str(base_minutes))
@@ -423,6 +427,7 @@ def report(result: dict[str, Any], say: Callable[[str], None] = print) -> None:
         value = figures[key]
         say(f"  {key:<34}{'n/a' if value is None else value}")
     say(f"  {'opws --version (ms over python -c pass)':<34}{notes['opws_version_ms']}")
+    say(f"  {'build':<34}{notes.get('build', 'n/a')}")
     say(
         f"  memory: one-minute run {notes['rss_sim_1min_mb']} MB, "
         f"{notes['rss_sim_minutes']:g}-minute run / one-minute = {notes['rss_sim_ratio']}"
