@@ -14,7 +14,7 @@ I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Truth:
     """Ground truth samples (every 100 us physics step), field frame of the world.
 
@@ -34,6 +34,26 @@ class Truth:
     y_r_m: F64
     heading_rad: F64
     tum: TumRows | None = None
+
+    # (written out: the compiled build makes this a direct store per field, where the
+    # generated __init__ of a frozen dataclass is interpreted, ~1 us a call)
+    def __init__(
+        self,
+        cycle: I64,
+        x_c_m: F64,
+        y_c_m: F64,
+        x_r_m: F64,
+        y_r_m: F64,
+        heading_rad: F64,
+        tum: TumRows | None = None,
+    ) -> None:
+        object.__setattr__(self, "cycle", cycle)
+        object.__setattr__(self, "x_c_m", x_c_m)
+        object.__setattr__(self, "y_c_m", y_c_m)
+        object.__setattr__(self, "x_r_m", x_r_m)
+        object.__setattr__(self, "y_r_m", y_r_m)
+        object.__setattr__(self, "heading_rad", heading_rad)
+        object.__setattr__(self, "tum", tum)
 
     @classmethod
     def empty(cls) -> Truth:
@@ -70,7 +90,7 @@ class Truth:
 _TRUTH_FIELDS = ("cycle", "x_c_m", "y_c_m", "x_r_m", "y_r_m", "heading_rad")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class RigOutput:
     """Everything the board sent to the host in ``[start_cycle, end_cycle)``, with the truth.
 
@@ -88,6 +108,22 @@ class RigOutput:
     serial_data: bytes
     can_frames: list[tuple[int, CanFrame]]
     truth: Truth
+
+    def __init__(  # (written out, as Truth's)
+        self,
+        start_cycle: int,
+        end_cycle: int,
+        serial_cycles: I64,
+        serial_data: bytes,
+        can_frames: list[tuple[int, CanFrame]],
+        truth: Truth,
+    ) -> None:
+        object.__setattr__(self, "start_cycle", start_cycle)
+        object.__setattr__(self, "end_cycle", end_cycle)
+        object.__setattr__(self, "serial_cycles", serial_cycles)
+        object.__setattr__(self, "serial_data", serial_data)
+        object.__setattr__(self, "can_frames", can_frames)
+        object.__setattr__(self, "truth", truth)
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ class TruthQueue:
         self._cols = [np.zeros(_CAPACITY, t) for t in _TYPES]
         self._read = 0  # first sample not taken
         self._write = 0  # first free slot
+        self._last = 0  # cycle of the last sample appended
         # truth.tum rows of the samples not taken (all appended batches had rows, or none).
         self._rows: bool | None = None
         self._text = bytearray()
@@ -55,8 +56,16 @@ class TruthQueue:
         if self._write + n > self._cols[0].size:
             self._grow(n)
         a, b = self._write, self._write + n
-        for col, values in zip(self._cols[:6], cols, strict=True):
-            col[a:b] = values
+        if len(cols) != 6:
+            raise ValueError(f"truth: expected 6 columns, got {len(cols)}")
+        out = self._cols
+        out[0][a:b] = cols[0]
+        out[1][a:b] = cols[1]
+        out[2][a:b] = cols[2]
+        out[3][a:b] = cols[3]
+        out[4][a:b] = cols[4]
+        out[5][a:b] = cols[5]
+        self._last = int(cols[0][n - 1])
         if rows is not None:
             end = self._text_at + len(self._text)
             self._cols[6][a:b] = rows.ends + end
@@ -80,14 +89,17 @@ class TruthQueue:
         if a == self._write or cyc[a] >= before:
             return Truth.empty()
         w = self._write
-        b = w if cyc[w - 1] < before else a + int(cyc[a:w].searchsorted(before, "left"))
+        b = w if self._last < before else a + int(cyc[a:w].searchsorted(before, "left"))
         self._read = b
-        c, xc, yc, xr, yr, h, ends = (col[a:b] for col in self._cols)
+        cols = self._cols
         rows = None
         if self._rows:
+            ends = cols[6][a:b]
             cut = int(ends[-1]) - self._text_at
             start = self._text_at
             rows = TumRows(bytes(self._text[:cut]), ends - start)
             del self._text[:cut]
             self._text_at += cut
-        return Truth(c, xc, yc, xr, yr, h, rows)
+        return Truth(
+            cyc[a:b], cols[1][a:b], cols[2][a:b], cols[3][a:b], cols[4][a:b], cols[5][a:b], rows
+        )

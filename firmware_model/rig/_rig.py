@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
@@ -71,7 +71,13 @@ _EMPTY_I64 = np.zeros(0, np.int64)
 _EMPTY_U8 = np.zeros(0, np.uint8)
 _TUNNEL_TO_DEVICE = CAN_BY_NAME["tunnel_to_device"]
 #: Windows without a command or release before the rig feeds the MCU ahead of the window.
-_QUIET_WINDOWS = 2
+_QUIET_WINDOWS: Final = 2
+#: While the board runs, the inputs it has are cut off the rig's buffers only once it has
+#: been given this many edges / gyro bytes from them (not every window: two searches and
+#: five slices a window at 1 ms); :meth:`Rig._trim` cuts them before anything reads the
+#: buffers' head.
+_TRIM_EDGES: Final = 2048
+_TRIM_BYTES: Final = 1024
 
 
 def clock_tree(hclk_hz: int) -> ClockTree:
@@ -333,7 +339,8 @@ class Rig:
             if mcu.halted is not None:
                 self._halt(self._offset + mcu.halt_cycle, mcu.halted)
                 continue
-            self._consume(end)
+            if self._e_given >= _TRIM_EDGES or self._b_given >= _TRIM_BYTES:
+                self._consume(end)
             self._now = end
         return self._output(start, until_cycle)
 
@@ -435,12 +442,18 @@ class Rig:
             self._b_val = self._b_val[k:]
             self._b_given = max(0, self._b_given - k)
 
+    def _trim(self) -> None:
+        """Cut the inputs before :attr:`now` off the buffers (the MCU has them): what the
+        per-window cut leaves for later (:data:`_TRIM_EDGES`)."""
+        self._consume(self._now)
+
     def _drain(self) -> None:
         mcu = self._mcu
         assert mcu is not None
         cyc, data = mcu.usart2.drain_tx()
         if data:
-            self._out_cyc.append(cyc + self._offset)
+            off = self._offset
+            self._out_cyc.append(cyc + off if off else cyc)  # (a new array each time)
             self._out_data.append(data)
         for t, f in mcu.can1.drain_tx():
             self._out_can.append((t + self._offset, f))
@@ -617,6 +630,7 @@ class Rig:
     def _withdraw(self, at: int) -> None:
         """The world's future changed from rig cycle ``at`` on (``ceil_step(now + L)``):
         withdraw the edges from there on, given ahead to the MCU or held for it."""
+        self._trim()
         self._quiet = 0
         self._feed = 0
         if self._e_horizon <= at:
@@ -652,6 +666,7 @@ class Rig:
         mcu = self._mcu
         if mcu is None:
             return
+        self._trim()
         lines = (0, 1) if wheel == "x" else (2, 3)
         ends = (at_cycle, at_cycle + width_cycles)
         self._feed_world(ends[1])
@@ -701,6 +716,7 @@ class Rig:
             raise ValueError(f"wheel: expected x or y, got {wheel!r}")
         if at_cycle <= self._now:
             raise ValueError("at_cycle must be after now")
+        self._trim()
         for pin in (0, 1) if wheel == "x" else (2, 3):
             self._stalls[pin] = min(at_cycle, self._stalls.get(pin, at_cycle))
         # Edges past the stall given ahead to the MCU go back; the other wheel's are given again.

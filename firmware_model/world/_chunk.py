@@ -42,7 +42,7 @@ class TruthPoint:
     travel_y_m: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Handout:
     """The part of a :class:`WorldChunk` a board needs (:meth:`World.hand_out`): edges, gyro
     bytes and the truth of the reported points, with the same values as the chunk's."""
@@ -58,6 +58,34 @@ class Handout:
     truth_x_r_m: F64
     truth_y_r_m: F64
     truth_heading_rad: F64
+
+    # (written out: the compiled build makes this a direct store per field, where the
+    # generated __init__ of a frozen dataclass is interpreted, ~1.5 us a call)
+    def __init__(
+        self,
+        edge_cycle: I64,
+        edge_line: U8,
+        edge_level: U8,
+        gyro_cycle: I64,
+        gyro_value: U8,
+        truth_cycle: I64,
+        truth_x_c_m: F64,
+        truth_y_c_m: F64,
+        truth_x_r_m: F64,
+        truth_y_r_m: F64,
+        truth_heading_rad: F64,
+    ) -> None:
+        object.__setattr__(self, "edge_cycle", edge_cycle)
+        object.__setattr__(self, "edge_line", edge_line)
+        object.__setattr__(self, "edge_level", edge_level)
+        object.__setattr__(self, "gyro_cycle", gyro_cycle)
+        object.__setattr__(self, "gyro_value", gyro_value)
+        object.__setattr__(self, "truth_cycle", truth_cycle)
+        object.__setattr__(self, "truth_x_c_m", truth_x_c_m)
+        object.__setattr__(self, "truth_y_c_m", truth_y_c_m)
+        object.__setattr__(self, "truth_x_r_m", truth_x_r_m)
+        object.__setattr__(self, "truth_y_r_m", truth_y_r_m)
+        object.__setattr__(self, "truth_heading_rad", truth_heading_rad)
 
 
 @dataclass(frozen=True)

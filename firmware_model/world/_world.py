@@ -219,9 +219,13 @@ class World:
         # pending frames, rendered ahead (``_ahead_seq``: the gyro's last sequence sent
         # before them).
         self._pend_bytes = (np.zeros(0, np.int64), np.zeros(0, np.uint8))
+        self._b0 = 0  # the first _b0 pending bytes are handed out already
         self._ahead = 0
         self._ahead_seq = -1
         self._pend_truth: dict[str, np.ndarray] = self._initial_truth()
+        # The pending truth whose first cycle is _grid_c0 (a sample every step from there).
+        self._grid_of: dict[str, np.ndarray] | None = None
+        self._grid_c0 = 0
         # The first _e0 pending edges, _f0 pending frames and _t0 pending truth samples are
         # handed out already (cut off by _settle before the pending arrays are joined or kept).
         self._e0 = self._f0 = self._t0 = 0
@@ -696,40 +700,58 @@ class World:
             travel_y_m=base["travel_y"] + nxt["ds_y"] * f,
         )
 
-    def _take(self, until: int, lean: bool = False) -> tuple[Any, ...]:
+    def _take(self, until: int) -> tuple[Any, ...]:
         """Hand out everything before ``until``: (edges, gyro bytes, truth, frames or None,
-        their faults); the truth at ``until`` is computed when asked for. ``lean``: only the
-        edge and truth fields a board's hand-out carries (:data:`_LEAN_EDGE`,
-        :data:`_LEAN_TRUTH`)."""
+        their faults); the truth at ``until`` is computed when asked for."""
         pe, e0 = self._pend_edges, self._e0
-        m = int(pe["cycle"].searchsorted(until, "left"))
-        out_e = {key: pe[key][e0:m] for key in (_LEAN_EDGE if lean else pe)}
-        self._e0 = max(e0, m)
+        m = max(e0, int(pe["cycle"].searchsorted(until, "left")))
+        out_e = {key: arr[e0:m] for key, arr in pe.items()}
+        self._e0 = m
 
         frames, f0 = self._pend_frames, self._f0
         nf = max(f0, int(frames.start_cycle.searchsorted(until, "left")))
         now = fault = None
         if nf > f0:
-            fault = self._render(frames, f0, nf)
-            now = None if lean else frames.take(slice(f0, nf))
+            fault = self._render(frames, f0, nf, True)
+            now = frames.take(slice(f0, nf))
             self._f0 = nf
-        pc, pv = self._pend_bytes
-        mb = int(pc.searchsorted(until, "left"))
-        self._pend_bytes = (pc[mb:], pv[mb:])
-
+        gyro = self._take_bytes(until)
         pt, t0 = self._pend_truth, self._t0
-        mt = max(t0, int(pt["cycle"].searchsorted(until, "left")))
-        out_t = {key: pt[key][t0:mt] for key in (_LEAN_TRUTH if lean else pt)}
+        mt = self._take_truth(until)
+        out_t = {key: arr[t0:mt] for key, arr in pt.items()}
+        return out_e, gyro, out_t, now, fault
+
+    def _take_bytes(self, until: int) -> tuple[I64, U8]:
+        """The pending gyro bytes before ``until`` (their head ``_b0`` is handed out)."""
+        pc, pv = self._pend_bytes
+        b0 = self._b0
+        mb = max(b0, int(pc.searchsorted(until, "left")))
+        self._b0 = mb
+        return pc[b0:mb], pv[b0:mb]
+
+    def _take_truth(self, until: int) -> int:
+        """Hand out the pending truth samples before ``until``: the new ``_t0`` (the samples
+        from the old one on are handed out now)."""
+        pt, t0 = self._pend_truth, self._t0
+        cyc = pt["cycle"]
+        if pt is not self._grid_of:  # (the pending samples are at consecutive step ends)
+            self._grid_of = pt
+            self._grid_c0 = int(cyc[0]) if cyc.size else 0
+        G = self.step_cycles
+        mt = max(t0, min(int(cyc.size), -(-(until - self._grid_c0) // G)))
         self._t0 = mt
         if mt > t0:
             self._last_sample = (pt, mt - 1)  # the last sample handed out, every field
         self._end_args = (until, pt, mt, self._last_sample)
         self._truth_now = None
-        return out_e, (pc[:mb], pv[:mb]), out_t, now, fault
+        return mt
 
-    def _render(self, frames: FrameRecords, f0: int, nf: int) -> npt.NDArray[np.uint8]:
+    def _render(
+        self, frames: FrameRecords, f0: int, nf: int, faults: bool
+    ) -> npt.NDArray[np.uint8] | None:
         """Turn the pending frames ``f0 .. nf-1`` (taken now; ``frames`` is
-        ``_pend_frames``) into UART bytes (``_pend_bytes``) and return their fault bits.
+        ``_pend_frames``) into UART bytes (``_pend_bytes``) and return their fault bits
+        (``faults``; else None).
 
         The ``_ahead`` pending frames from ``f0`` on have their bytes at the end of
         ``_pend_bytes`` already: when no fault touches any pending frame, every one is
@@ -738,7 +760,7 @@ class World:
         now.
         """
         ahead = f0 + self._ahead  # first frame not rendered
-        fault = np.zeros(nf - f0, np.uint8)
+        fault = np.zeros(nf - f0, np.uint8) if faults else None
         if nf > ahead:
             gyro = self._gyro
             n = len(frames)
@@ -746,14 +768,15 @@ class World:
                 self._ahead_seq = gyro.faults.last_sent_seq
             every = gyro.faults.idle(int(frames.start_cycle[n - 1]) + 1)
             bc, bv, f = gyro.render(frames.take(slice(ahead, n if every else nf)))
-            if not every:
+            if not every and fault is not None:
                 fault[ahead - f0 :] = f
             if bc.size:
                 pc, pv = self._pend_bytes
+                b0, self._b0 = self._b0, 0
                 self._pend_bytes = (
                     (bc, bv)
-                    if not pc.size
-                    else (np.concatenate((pc, bc)), np.concatenate((pv, bv)))
+                    if b0 == pc.size
+                    else (np.concatenate((pc[b0:], bc)), np.concatenate((pv[b0:], bv)))
                 )
             ahead = n if every else nf
         self._ahead = ahead - nf
@@ -777,11 +800,23 @@ class World:
         and state, without the frame records, glitch flags and end point of a chunk (the
         truth at the new cycle is computed when :attr:`truth_now` is read)."""
         self._compute_for(until_cycle)
-        out_e, (gc, gv), out_t, _now, _fault = self._take(until_cycle, lean=True)
-        self._cursor = until_cycle
+        until = until_cycle
+        pe, e0 = self._pend_edges, self._e0
+        m = max(e0, int(pe["cycle"].searchsorted(until, "left")))
+        self._e0 = m
+        frames, f0 = self._pend_frames, self._f0
+        nf = max(f0, int(frames.start_cycle.searchsorted(until, "left")))
+        if nf > f0:
+            self._render(frames, f0, nf, False)
+            self._f0 = nf
+        gc, gv = self._take_bytes(until)
+        pt, t0 = self._pend_truth, self._t0
+        mt = self._take_truth(until)
+        self._cursor = until
         return Handout(
-            out_e["cycle"], out_e["line"], out_e["level"], gc, gv, out_t["cycle"],
-            out_t["x_c"], out_t["y_c"], out_t["x_r"], out_t["y_r"], out_t["heading"],
+            pe["cycle"][e0:m], pe["line"][e0:m], pe["level"][e0:m], gc, gv,
+            pt["cycle"][t0:mt], pt["x_c"][t0:mt], pt["y_c"][t0:mt], pt["x_r"][t0:mt],
+            pt["y_r"][t0:mt], pt["heading"][t0:mt],
         )  # fmt: skip
 
     def _emit(self, until: int) -> WorldChunk:
@@ -815,11 +850,6 @@ class World:
             frame_true_dtheta_rad=now.true_dtheta_rad,
             end=end,
         )
-
-
-#: The pending edge and truth fields :meth:`World.hand_out` hands out.
-_LEAN_EDGE = ("cycle", "line", "level")
-_LEAN_TRUTH = ("cycle", "x_c", "y_c", "x_r", "y_r", "heading")
 
 
 def run_world(
