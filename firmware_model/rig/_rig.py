@@ -72,12 +72,10 @@ _EMPTY_U8 = np.zeros(0, np.uint8)
 _TUNNEL_TO_DEVICE = CAN_BY_NAME["tunnel_to_device"]
 #: Windows without a command or release before the rig feeds the MCU ahead of the window.
 _QUIET_WINDOWS: Final = 2
-#: While the board runs, the inputs it has are cut off the rig's buffers only once it has
-#: been given this many edges / gyro bytes from them (not every window: two searches and
-#: five slices a window at 1 ms); :meth:`Rig._trim` cuts them before anything reads the
-#: buffers' head.
-_TRIM_EDGES: Final = 2048
-_TRIM_BYTES: Final = 1024
+#: While the board runs, the encoder edges it has are cut off the rig's buffers every this
+#: many seconds of rig time (not every window: a search and three slices a window at 1 ms);
+#: :meth:`Rig._trim` cuts them before anything reads the buffers' head.
+_TRIM_S: Final = 0.01
 
 
 def clock_tree(hclk_hz: int) -> ClockTree:
@@ -198,6 +196,8 @@ class Rig:
             raise ValueError(f"feed_s: expected a time >= 0, got {feed_s!r}")
         self._feed_max = seconds_to_cycles(feed_s, clock_hz, "ceil")
         self._feed = 0  # how far ahead the next feed goes (grows window by window)
+        self._trim_every = seconds_to_cycles(_TRIM_S, clock_hz, "ceil")
+        self._trim_at = 0  # the next window ending at or after this cycle trims the buffers
         self._quiet = 0  # windows since the last withdrawal
         gyro_char = 10 * clock_hz // self.world.hardware.gyro_baud + 1
         self._lookahead = 2 * gyro_char
@@ -339,8 +339,11 @@ class Rig:
             if mcu.halted is not None:
                 self._halt(self._offset + mcu.halt_cycle, mcu.halted)
                 continue
-            if self._e_given >= _TRIM_EDGES or self._b_given >= _TRIM_BYTES:
+            if end >= self._trim_at:
                 self._consume(end)
+                self._trim_at = end + self._trim_every
+            else:  # (the gyro bytes still: a buffer left empty is not joined to the next)
+                self._consume_bytes(end)
             self._now = end
         return self._output(start, until_cycle)
 
@@ -436,6 +439,9 @@ class Rig:
             self._e_line = self._e_line[k:]
             self._e_lvl = self._e_lvl[k:]
             self._e_given = max(0, self._e_given - k)
+        self._consume_bytes(before)
+
+    def _consume_bytes(self, before: int) -> None:
         k = int(self._b_cyc.searchsorted(before, "left"))
         if k:
             self._b_cyc = self._b_cyc[k:]
@@ -444,7 +450,7 @@ class Rig:
 
     def _trim(self) -> None:
         """Cut the inputs before :attr:`now` off the buffers (the MCU has them): what the
-        per-window cut leaves for later (:data:`_TRIM_EDGES`)."""
+        per-window cut leaves for later (:data:`_TRIM_S`)."""
         self._consume(self._now)
 
     def _drain(self) -> None:
