@@ -43,13 +43,39 @@ _SCALAR_MAX = 24
 U8 = npt.NDArray[np.uint8]
 
 
+#: Rows of m bytes -> (the CRC of m zero bytes, the (m, 256) table of what byte value v at
+#: position p adds to a row's CRC), built when first needed.
+_POSITION_TABLES: dict[int, tuple[int, npt.NDArray[np.uint32]]] = {}
+
+
+def _position_tables(m: int) -> tuple[int, npt.NDArray[np.uint32]]:
+    """The CRC is linear over GF(2) in the initial value and the bytes: a row's CRC is the
+    CRC of m zero bytes XOR, for every position p, what byte ``row[p]`` alone (initial value
+    0) gives, i.e. ``_TABLE[v]`` shifted through the m - 1 - p zero bytes after it."""
+    if m not in _POSITION_TABLES:
+        table = np.zeros((max(m, 1), 256), np.uint32)
+        contrib = _TABLE.copy()  # byte v last, initial value 0
+        for p in range(m - 1, -1, -1):
+            table[p] = contrib
+            contrib = ((contrib << np.uint32(8)) & np.uint32(0xFFFFFFFF)) ^ _TABLE[contrib >> 24]
+        zeros = 0xFFFFFFFF
+        tab = _TABLE.tolist()
+        for _ in range(m):
+            zeros = ((zeros << 8) & 0xFFFFFFFF) ^ tab[zeros >> 24]
+        _POSITION_TABLES[m] = (zeros, table[:m])
+    return _POSITION_TABLES[m]
+
+
 def crc32_mpeg2_rows(rows: U8) -> npt.NDArray[np.uint32]:
-    """CRC-32/MPEG-2 of each row of a (n, m) uint8 array, vectorised over rows."""
-    crc = np.full(rows.shape[0], 0xFFFFFFFF, dtype=np.uint32)
-    for col in range(rows.shape[1]):  # loop over byte positions, never over frames
-        index = ((crc >> np.uint32(24)) ^ rows[:, col].astype(np.uint32)) & np.uint32(0xFF)
-        crc = ((crc << np.uint32(8)) & np.uint32(0xFFFFFFFF)) ^ _TABLE[index]
-    return crc
+    """CRC-32/MPEG-2 of each row of a (n, m) uint8 array, vectorised over rows (one table
+    look-up per byte and an XOR across each row: the same values as the byte-serial
+    register update, by linearity)."""
+    n, m = rows.shape
+    zeros, table = _position_tables(m)
+    if m == 0:
+        return np.full(n, zeros, np.uint32)
+    parts = table[np.arange(m), rows]  # (n, m): what each byte adds
+    return np.bitwise_xor.reduce(parts, axis=1) ^ np.uint32(zeros)
 
 
 def encode_frames(

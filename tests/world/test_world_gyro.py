@@ -153,3 +153,20 @@ def test_runtime_faults_crc_drop_stuck_stop_resume():
     assert c5.frame_fault.size == 10 and not np.any(c5.frame_fault[1:])
     with pytest.raises(ValueError):
         w.inject_gyro_fault("explode")
+
+
+@pytest.mark.parametrize("m", [0, 1, 2, 7, 32, 33])
+def test_row_crcs_by_position_tables_are_crcmods(m: int) -> None:
+    """The vectorised CRC (a table per byte position, XORed across the row) gives the value
+    of crcmod's byte-serial CRC-32/MPEG-2 for any row length and count, including none."""
+    from firmware_model.world._kvh import crc32_mpeg2_rows
+
+    crc = crcmod.predefined.mkCrcFun("crc-32-mpeg")
+    rng = np.random.Generator(np.random.PCG64(m))
+    for n in (0, 1, 5, 100):
+        rows = rng.integers(0, 256, (n, m), dtype=np.uint8)
+        got = crc32_mpeg2_rows(rows)
+        assert got.dtype == np.uint32 and got.shape == (n,)
+        assert got.tolist() == [crc(bytes(row)) for row in rows]
+    ones = np.full((3, m), 0xFF, np.uint8)  # (every bit of every byte set)
+    assert crc32_mpeg2_rows(ones).tolist() == [crc(b"\xff" * m)] * 3
