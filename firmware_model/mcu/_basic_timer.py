@@ -11,11 +11,12 @@ in :attr:`BasicTimer.missed_updates` (the firmware did not serve the previous ti
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Final
 
 from firmware_model.mcu._core import Core
 
-SR_UIF = 0x1
-DIER_UIE = 0x1
+SR_UIF: Final = 0x1
+DIER_UIE: Final = 0x1
 
 
 class BasicTimer:

@@ -41,7 +41,7 @@ no other side effect (:class:`ExtiBatchHandler`).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Final, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,14 +61,14 @@ if TYPE_CHECKING:
 
 I64 = NDArray[np.int64]
 
-_SOLO = ENTRY_CYCLES + EXIT_CYCLES
-_PEND = int(TraceKind.PEND)
-_LOST = int(TraceKind.LOST)
-_START = int(TraceKind.START)
-_END = int(TraceKind.END)
-_PREEMPT = int(TraceKind.PREEMPT)
-_RESUME = int(TraceKind.RESUME)
-_SLEEP = int(TraceKind.SLEEP)
+_SOLO: Final = ENTRY_CYCLES + EXIT_CYCLES
+_PEND: Final = int(TraceKind.PEND)
+_LOST: Final = int(TraceKind.LOST)
+_START: Final = int(TraceKind.START)
+_END: Final = int(TraceKind.END)
+_PREEMPT: Final = int(TraceKind.PREEMPT)
+_RESUME: Final = int(TraceKind.RESUME)
+_SLEEP: Final = int(TraceKind.SLEEP)
 
 
 class ExtiBatchHandler(Protocol):

@@ -29,26 +29,27 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Final
 
 from firmware_model.mcu._core import Core
 from firmware_model.mcu._errors import McuError, ScheduleError
 
-INTERMISSION_BITS = 3
+INTERMISSION_BITS: Final = 3
 
-TSR_RQCP = (1 << 0, 1 << 8, 1 << 16)
-TSR_TXOK = (1 << 1, 1 << 9, 1 << 17)
-TSR_TME = (1 << 26, 1 << 27, 1 << 28)
-TSR_CODE_SHIFT = 24
+TSR_RQCP: Final = (1 << 0, 1 << 8, 1 << 16)
+TSR_TXOK: Final = (1 << 1, 1 << 9, 1 << 17)
+TSR_TME: Final = (1 << 26, 1 << 27, 1 << 28)
+TSR_CODE_SHIFT: Final = 24
 
-IER_TMEIE = 1 << 0
-IER_FMPIE0 = 1 << 1
-IER_FFIE0 = 1 << 2
-IER_FOVIE0 = 1 << 3
+IER_TMEIE: Final = 1 << 0
+IER_FMPIE0: Final = 1 << 1
+IER_FFIE0: Final = 1 << 2
+IER_FOVIE0: Final = 1 << 3
 
-RF0R_FMP0 = 0x3
-RF0R_FULL0 = 1 << 3
-RF0R_FOVR0 = 1 << 4
-RF0R_RFOM0 = 1 << 5
+RF0R_FMP0: Final = 0x3
+RF0R_FULL0: Final = 1 << 3
+RF0R_FOVR0: Final = 1 << 4
+RF0R_RFOM0: Final = 1 << 5
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ def _crc15_table() -> list[int]:
     return table
 
 
-_CRC15 = _crc15_table()
+_CRC15: Final = _crc15_table()
 
 
 def crc15(value: int, nbits: int) -> int:
@@ -135,7 +136,7 @@ def _stuff_table() -> list[tuple[int, int]]:
     return out
 
 
-_STUFF = _stuff_table()
+_STUFF: Final = _stuff_table()
 
 
 def stuff_bit_count(value: int, nbits: int) -> int:

@@ -36,51 +36,45 @@ from __future__ import annotations
 import bisect
 import heapq
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Final
 
 from firmware_model.mcu._errors import HandlerError, McuHalted
 from firmware_model.mcu._irq import N_EXCEPTIONS, irq_name
 from firmware_model.mcu._trace import TraceKind, TraceRecord
 
-#: A cycle later than any simulated time.
-NEVER = 1 << 62
+if TYPE_CHECKING:
+    from firmware_model.mcu._gpio import Exti
+
+#: A cycle later than any simulated time (the largest int the compiled build keeps unboxed:
+#: comparisons with it stay machine-word operations).
+NEVER: Final = (1 << 62) - 1
 
 #: Cortex-M4 exception timing in cycles.
-ENTRY_CYCLES = 12
-EXIT_CYCLES = 10
-TAIL_CHAIN_CYCLES = 6
-LATE_ARRIVAL_CYCLES = 6
+ENTRY_CYCLES: Final = 12
+EXIT_CYCLES: Final = 10
+TAIL_CHAIN_CYCLES: Final = 6
+LATE_ARRIVAL_CYCLES: Final = 6
 
 #: Priority of thread mode: lower than any interrupt (priorities are 0..15 on STM32F4).
-THREAD_PRIORITY = 256
-PRIORITY_LEVELS = 16
+THREAD_PRIORITY: Final = 256
+PRIORITY_LEVELS: Final = 16
 
 # CPU phases.
-IDLE = 0  # thread mode, sleeping in WFI
-ENTRY = 1  # stacking / vector fetch / tail-chain towards ``_target``
-BODY = 2  # running the innermost active handler
-EXIT = 3  # unstacking after a handler
-DECIDE = 4  # a body just ended: tail-chain or exit is decided at the end of this cycle
+IDLE: Final = 0  # thread mode, sleeping in WFI
+ENTRY: Final = 1  # stacking / vector fetch / tail-chain towards ``_target``
+BODY: Final = 2  # running the innermost active handler
+EXIT: Final = 3  # unstacking after a handler
+DECIDE: Final = 4  # a body just ended: tail-chain or exit is decided at the end of this cycle
 
-_PEND = int(TraceKind.PEND)
-_START = int(TraceKind.START)
-_END = int(TraceKind.END)
-_PREEMPT = int(TraceKind.PREEMPT)
-_RESUME = int(TraceKind.RESUME)
-_SLEEP = int(TraceKind.SLEEP)
-_HALT = int(TraceKind.HALT)
+_PEND: Final = int(TraceKind.PEND)
+_START: Final = int(TraceKind.START)
+_END: Final = int(TraceKind.END)
+_PREEMPT: Final = int(TraceKind.PREEMPT)
+_RESUME: Final = int(TraceKind.RESUME)
+_SLEEP: Final = int(TraceKind.SLEEP)
+_HALT: Final = int(TraceKind.HALT)
 
 Handler = Callable[[], int]
-
-
-class PinSource(Protocol):
-    """The GPIO edge stream the run loop polls directly (it is the busiest input)."""
-
-    next_cycle: int
-
-    def fire(self, cycle: int) -> None: ...
-
-    def batch(self, heap_next: int, until: int) -> bool: ...
 
 
 class _Frame:
@@ -155,7 +149,8 @@ class Core:
         self.trace: list[TraceRecord] | None = [] if trace else None
         # Peripheral hooks.
         self._lazy: list[Callable[[int], None]] = []
-        self.pins: PinSource | None = None
+        #: The GPIO edge stream the run loop polls directly (it is the busiest input).
+        self.pins: Exti | None = None
         self.flushers: list[Callable[[], None]] = []  # fold deferred fast-path statistics
         self.halt_hooks: list[Callable[[], None]] = []  # complete deferred fast-path work
         self.event_seq = 0  # sequence number of the heap event being processed
@@ -315,13 +310,15 @@ class Core:
         self._stack.append(frame)
         self._phase = BODY
         lat = t - req
-        self.st_count[exc] += 1
-        self.st_lat_sum[exc] += lat
+        # (``x[i] = x[i] + n``, not ``x[i] += n``: the compiled build adds list items as
+        # machine ints only in this form.)
+        self.st_count[exc] = self.st_count[exc] + 1
+        self.st_lat_sum[exc] = self.st_lat_sum[exc] + lat
         if lat > self.st_lat_max[exc]:
             self.st_lat_max[exc] = lat
         if lat < self.st_lat_min[exc]:
             self.st_lat_min[exc] = lat
-        self.st_overhead[exc] += t - self._phase_start
+        self.st_overhead[exc] = self.st_overhead[exc] + t - self._phase_start
         if self.trace is not None:
             self.trace.append((t, _START, exc - 16))
         for sync in self._lazy:
@@ -334,7 +331,7 @@ class Core:
         returned = handler()
         cost = returned if type(returned) is int and returned >= 1 else _cost_of(returned, exc)
         frame.cost = cost
-        self.st_body[exc] += cost
+        self.st_body[exc] = self.st_body[exc] + cost
         if frame.deferred is None:
             self._cpu_next = t + cost
         else:
@@ -399,7 +396,8 @@ class Core:
         self._dirty = True
 
     def _exit_done(self, t: int) -> None:
-        self.st_overhead[self._exit_exc] += t - self._phase_start
+        exc = self._exit_exc
+        self.st_overhead[exc] = self.st_overhead[exc] + t - self._phase_start
         if self._stack:
             frame = self._stack[-1]
             frame.resumed_at = t

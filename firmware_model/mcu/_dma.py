@@ -20,12 +20,13 @@ from __future__ import annotations
 
 from bisect import insort
 from collections.abc import Callable
+from typing import Final
 
 from firmware_model.mcu._core import Core
 from firmware_model.mcu._errors import McuError
 
-FLAG_HTIF = 0x10
-FLAG_TCIF = 0x20
+FLAG_HTIF: Final = 0x10
+FLAG_TCIF: Final = 0x20
 
 
 class DmaStream:

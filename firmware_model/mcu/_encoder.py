@@ -24,6 +24,7 @@ A configuration change while enabled restarts the input filter from the current 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +34,7 @@ from firmware_model.mcu._gpio import Gpio
 
 #: ICxF -> (sampling period in timer-clock cycles, with CKD = 1; N samples). RM0090 TIMx_CCMR1.
 #: Entries of fDTS/k scale with the clock division CKD (fDTS = fCK_INT / CKD).
-FILTER_TABLE: dict[int, tuple[int, int, bool]] = {
+FILTER_TABLE: Final[dict[int, tuple[int, int, bool]]] = {
     # icf: (divider, N, divider applies to fDTS rather than fCK_INT)
     0: (1, 1, False),
     1: (1, 2, False),
@@ -71,7 +72,7 @@ def _direction_table(mode: int) -> NDArray[np.int64]:
     return table
 
 
-_DIRECTION = {mode: _direction_table(mode) for mode in (1, 2, 3)}
+_DIRECTION: Final = {mode: _direction_table(mode) for mode in (1, 2, 3)}
 
 
 @dataclass

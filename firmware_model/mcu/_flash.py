@@ -31,22 +31,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Literal
+from typing import Final, Literal
 
 from firmware_model.mcu._clock import seconds_to_cycles
 from firmware_model.mcu._core import Core
 
-KEY1 = 0x45670123
-KEY2 = 0xCDEF89AB
+KEY1: Final = 0x45670123
+KEY2: Final = 0xCDEF89AB
 
-SR_EOP = 1 << 0
-SR_WRPERR = 1 << 4
-SR_PGAERR = 1 << 5
-SR_PGSERR = 1 << 7
-SR_BSY = 1 << 16
+SR_EOP: Final = 1 << 0
+SR_WRPERR: Final = 1 << 4
+SR_PGAERR: Final = 1 << 5
+SR_PGSERR: Final = 1 << 7
+SR_BSY: Final = 1 << 16
 
 #: DS8626 "Flash memory programming", x32: (word program, 16-Kbyte sector erase) in seconds.
-DS8626_TIMING: dict[str, tuple[Fraction, Fraction]] = {
+DS8626_TIMING: Final[dict[str, tuple[Fraction, Fraction]]] = {
     "typical": (Fraction(16, 1_000_000), Fraction(250, 1000)),
     "max": (Fraction(100, 1_000_000), Fraction(500, 1000)),
 }

@@ -20,7 +20,7 @@ EXTI lines 0..4 have their own NVIC vectors, 5..9 share ``EXTI9_5`` and 10..15 s
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,8 +33,8 @@ from firmware_model.mcu._trace import TraceKind
 if TYPE_CHECKING:
     from firmware_model.mcu._batch import ExtiBatchPath
 
-N_PINS = 16
-_LOST = int(TraceKind.LOST)
+N_PINS: Final = 16
+_LOST: Final = int(TraceKind.LOST)
 
 EdgeListener = Callable[[NDArray[np.int64], NDArray[np.uint8], NDArray[np.uint8]], None]
 #: A listener's retraction: forget the edges at the cycle given or later (never reached yet).

@@ -8,6 +8,7 @@ wins), is ``irq + 16``.
 from __future__ import annotations
 
 from enum import IntEnum
+from typing import Final
 
 
 class Irq(IntEnum):
@@ -37,7 +38,7 @@ class Irq(IntEnum):
 
 
 #: Number of exception slots (16 system exceptions + 82 STM32F407 interrupts).
-N_EXCEPTIONS = 16 + 82
+N_EXCEPTIONS: Final = 16 + 82
 
 
 def exti_irq(line: int) -> Irq:

@@ -11,13 +11,14 @@ a whole CPU cycle. The prescaler phase at a reload is not modelled.
 from __future__ import annotations
 
 from fractions import Fraction
+from typing import Final
 
 from firmware_model.mcu._clock import round_fraction
 from firmware_model.mcu._core import Core
 
-KR_START = 0xCCCC
-KR_RELOAD = 0xAAAA
-KR_UNLOCK = 0x5555
+KR_START: Final = 0xCCCC
+KR_RELOAD: Final = 0xAAAA
+KR_UNLOCK: Final = 0x5555
 
 
 class Iwdg:

@@ -32,44 +32,42 @@ from bisect import bisect_left
 from collections.abc import Callable
 from itertools import islice
 from operator import sub
+from typing import Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from firmware_model.mcu._core import Core
+from firmware_model.mcu._core import NEVER, Core
 from firmware_model.mcu._dma import FLAG_HTIF, FLAG_TCIF, DmaStream
 from firmware_model.mcu._errors import McuError, ScheduleError
 
-SR_FE = 1 << 1
-SR_NF = 1 << 2
-SR_ORE = 1 << 3
-SR_IDLE = 1 << 4
-SR_RXNE = 1 << 5
-SR_TC = 1 << 6
-SR_TXE = 1 << 7
+SR_FE: Final = 1 << 1
+SR_NF: Final = 1 << 2
+SR_ORE: Final = 1 << 3
+SR_IDLE: Final = 1 << 4
+SR_RXNE: Final = 1 << 5
+SR_TC: Final = 1 << 6
+SR_TXE: Final = 1 << 7
 
-CR1_RE = 1 << 2
-CR1_TE = 1 << 3
-CR1_IDLEIE = 1 << 4
-CR1_RXNEIE = 1 << 5
-CR1_TCIE = 1 << 6
-CR1_TXEIE = 1 << 7
-CR1_UE = 1 << 13
+CR1_RE: Final = 1 << 2
+CR1_TE: Final = 1 << 3
+CR1_IDLEIE: Final = 1 << 4
+CR1_RXNEIE: Final = 1 << 5
+CR1_TCIE: Final = 1 << 6
+CR1_TXEIE: Final = 1 << 7
+CR1_UE: Final = 1 << 13
 
-CR3_DMAR = 1 << 6
-CR3_DMAT = 1 << 7
+CR3_DMAR: Final = 1 << 6
+CR3_DMAT: Final = 1 << 7
 
 #: Error flags the world can attach to a received byte.
-RX_FRAMING_ERROR = 1
-RX_NOISE = 2
+RX_FRAMING_ERROR: Final = 1
+RX_NOISE: Final = 2
 
-BITS_PER_CHAR = 10  # start + 8 data + stop
-
-#: A cycle after every other (no byte waits).
-_NEVER = 1 << 63
+BITS_PER_CHAR: Final = 10  # start + 8 data + stop
 
 #: Bytes per schedule_rx call up to which its checks run in Python rather than numpy.
-_SMALL = 64
+_SMALL: Final = 64
 
 
 class Usart:
@@ -101,7 +99,7 @@ class Usart:
         self._rx_err: NDArray[np.uint8] = np.zeros(0, np.uint8)
         self._rx_any_err = False  # some buffered byte carries an error flag
         self._rx_ptr = 0
-        self._rx_due = _NEVER  # completion cycle of byte _rx_ptr (_NEVER: none waits)
+        self._rx_due = NEVER  # completion cycle of byte _rx_ptr (NEVER: none waits)
         self._rx_last = -1
         self._rx_gen = 0
         self._rx_ev: int | None = None  # the pending receive event (sequence number)
@@ -367,7 +365,7 @@ class Usart:
                     self._receive_byte(ptr)
                     ptr += 1
                 self._rx_ptr = ptr
-        self._rx_due = cyc[self._rx_ptr] if self._rx_ptr < n else _NEVER
+        self._rx_due = cyc[self._rx_ptr] if self._rx_ptr < n else NEVER
 
     def _receive_byte(self, i: int) -> None:
         err = int(self._rx_err[i]) if self._rx_any_err else 0
