@@ -118,14 +118,18 @@ class DmaStream:
     def tx_events(self, half_at: int, done_at: int) -> None:
         """The flag events of the transfer just started (generation :attr:`gen`): HTIF at
         ``half_at``, TCIF (and EN cleared) at ``done_at``."""
+        self._tx_event(half_at, FLAG_HTIF, self._htie)
+        self._tx_event(done_at, FLAG_TCIF, self._tcie)
+
+    def _tx_event(self, cycle: int, flag: int, enabled: bool) -> None:
+        """One flag event of the running transfer: to the heap when its interrupt is enabled,
+        else aside."""
         core = self._core
-        gen = self.gen
-        for cycle, flag in ((half_at, FLAG_HTIF), (done_at, FLAG_TCIF)):
-            seq = core.next_seq()
-            if self._htie if flag == FLAG_HTIF else self._tcie:
-                core.push(cycle, seq, self._event(flag, gen))
-            else:
-                insort(self._aside, [cycle, seq, flag, gen])
+        seq = core.next_seq()
+        if enabled:
+            core.push(cycle, seq, self._event(flag, self.gen))
+        else:
+            insort(self._aside, [cycle, seq, flag, self.gen])
 
     def _event(self, flag: int, gen: int) -> Callable[[int], None]:
         def event(t: int) -> None:

@@ -30,8 +30,6 @@ from __future__ import annotations
 
 from bisect import bisect_left
 from collections.abc import Callable
-from itertools import islice
-from operator import sub
 from typing import Final
 
 import numpy as np
@@ -66,7 +64,7 @@ RX_NOISE: Final = 2
 
 BITS_PER_CHAR: Final = 10  # start + 8 data + stop
 
-#: Bytes per schedule_rx call up to which its checks run in Python rather than numpy.
+#: Bytes per schedule_rx call up to which its checks run in a plain loop rather than numpy.
 _SMALL: Final = 64
 
 
@@ -249,23 +247,20 @@ class Usart:
         ):
             raise ScheduleError("values must be bytes and errors 0..3")
         cyc_l: list[int] = cyc.tolist()
+        n = len(cyc_l)  # (an int: ``cyc.size`` is untyped)
         first = cyc_l[0]
         if first < self._core.now or first <= self._rx_last:
             raise ScheduleError(
                 f"{self.name}: byte at cycle {first} is in the past or out of order "
                 f"(now {self._core.now}, last scheduled {self._rx_last})"
             )
-        # The gaps between the bytes; a few bytes (one gyro frame per 1 ms window) cost less
-        # in Python than in numpy.
-        gaps: list[int] | NDArray[np.int64]
-        if n <= _SMALL:
-            gaps = list(map(sub, islice(cyc_l, 1, None), cyc_l))
-            least, most = (min(gaps), max(gaps)) if gaps else (1, 0)
-        else:
-            gaps = np.diff(cyc)
-            least, most = int(gaps.min()), int(gaps.max())
-        if least <= 0:
+        # Idle-line checks come one character after every byte followed by a gap of two
+        # characters or more, and after the last.
+        c2 = 2 * self.char_cycles
+        ends = self._before_gaps(cyc, cyc_l, c2)
+        if ends is None:
             raise ScheduleError(f"{self.name}: byte cycles must be strictly increasing")
+        ends.append(n - 1)
         if first - self.char_cycles < self._idle_decided:
             raise ScheduleError(
                 f"{self.name}: the start bit of the byte at cycle {first} precedes the idle-line "
@@ -285,28 +280,43 @@ class Usart:
         self._rx_ptr = 0
         self._rx_due = self._rx_cyc_l[0]
         self._rx_last = cyc_l[-1]
-        # Idle-line checks one character after every byte followed by a gap (or last). The
-        # check after the last byte of the previous call finds the line busy if these bytes
-        # follow it without a gap: withdrawn, so that how the bytes were cut into calls (the
-        # rig's windows) changes nothing, not even the count of events.
-        c2 = 2 * self.char_cycles
+        # The check after the last byte of the previous call finds the line busy if these
+        # bytes follow it without a gap: withdrawn, so that how the bytes were cut into calls
+        # (the rig's windows) changes nothing, not even the count of events.
         if self._idle_last is not None and first - self._idle_last[0] < c2:
             self._core.cancel(self._idle_last[1])
-        if most >= c2:
-            ends: list[int] = (
-                np.flatnonzero(gaps >= c2).tolist()
-                if isinstance(gaps, np.ndarray)
-                else [i for i, gap in enumerate(gaps) if gap >= c2]
-            )
-        else:
-            ends = []  # (the common case: one frame's bytes back to back)
-        ends.append(n - 1)
         core = self._core
         char = self.char_cycles
         for i in ends:
             seq = core.schedule(cyc_l[i] + char, self._idle_check)
         self._idle_last = (cyc_l[-1], seq)
         self._rx_arm()
+
+    @staticmethod
+    def _before_gaps(cyc: NDArray[np.int64], cyc_l: list[int], gap: int) -> list[int] | None:
+        """Indices of the bytes (completion cycles ``cyc``, also as ``cyc_l``) followed by at
+        least ``gap`` cycles; None if the cycles are not strictly increasing. A few bytes (a
+        gyro frame per 1 ms window) take a plain loop, which the compiled build runs as machine
+        ints; many take numpy."""
+        n = len(cyc_l)
+        if n > _SMALL:
+            gaps = np.diff(cyc)
+            if int(gaps.min()) <= 0:
+                return None
+            if int(gaps.max()) < gap:
+                return []  # (the common case: one frame's bytes back to back)
+            out: list[int] = np.flatnonzero(gaps >= gap).tolist()
+            return out
+        ends: list[int] = []
+        prev = cyc_l[0]
+        for i in range(1, n):
+            c = cyc_l[i]
+            if c <= prev:
+                return None
+            if c - prev >= gap:
+                ends.append(i - 1)
+            prev = c
+        return ends
 
     def _receiving(self) -> bool:
         return bool(self._cr1 & CR1_UE and self._cr1 & CR1_RE)

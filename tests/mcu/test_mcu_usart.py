@@ -117,7 +117,8 @@ def test_framing_error_flag() -> None:
     assert not mcu.usart1.sr & SR_FE
 
 
-def test_idle_line_one_character_after_the_last_stop_bit() -> None:
+@pytest.mark.parametrize("n", [36, 100])  # gaps found in a plain loop (a frame) and in numpy
+def test_idle_line_one_character_after_the_last_stop_bit(n: int) -> None:
     mcu = usart1()
     idle_at: list[int] = []
 
@@ -130,10 +131,10 @@ def test_idle_line_one_character_after_the_last_stop_bit() -> None:
 
     mcu.usart1.cr1 = CR1_UE | CR1_RE | CR1_IDLEIE
     mcu.nvic.set_handler(Irq.USART1, on_usart, 3)
-    burst = 10_000 + C1 * np.arange(1, 37)
-    burst2 = 200_000 + C1 * np.arange(1, 4)
-    mcu.usart1.schedule_rx(np.concatenate((burst, burst2)), np.arange(39) % 256)
-    mcu.run_until(400_000)
+    burst = 10_000 + C1 * np.arange(1, n + 1)
+    burst2 = burst[-1] + 200_000 + C1 * np.arange(1, 4)
+    mcu.usart1.schedule_rx(np.concatenate((burst, burst2)), np.arange(n + 3) % 256)
+    mcu.run_until(int(burst2[-1]) + 200_000)
     assert idle_at == [int(burst[-1]) + C1 + 12, int(burst2[-1]) + C1 + 12]
 
 
