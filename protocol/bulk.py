@@ -10,7 +10,7 @@ the hunt) is applied with sorted-array searches.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -20,7 +20,7 @@ from protocol.catalogue import BY_TYPE, MAX_PAYLOAD, PROTOCOL_MAJOR, Message
 from protocol.fields import STRUCT_CODES
 from protocol.framing import CRC_SIZE, HEADER_SIZE, OVERHEAD, DecoderStats, Frame
 
-_POLY_REFLECTED = 0xEDB88320  # CRC-32/ISO-HDLC, reflected form of 0x04C11DB7
+_POLY_REFLECTED: Final = 0xEDB88320  # CRC-32/ISO-HDLC, reflected form of 0x04C11DB7
 
 
 def _crc_table() -> NDArray[np.uint32]:
@@ -33,7 +33,7 @@ def _crc_table() -> NDArray[np.uint32]:
     return table
 
 
-_TABLE = _crc_table()
+_TABLE: Final = _crc_table()
 
 
 def _crc_table16(table: NDArray[np.uint32]) -> NDArray[np.uint32]:
@@ -46,9 +46,9 @@ def _crc_table16(table: NDArray[np.uint32]) -> NDArray[np.uint32]:
     return c
 
 
-_TABLE16 = _crc_table16(_TABLE)
+_TABLE16: Final = _crc_table16(_TABLE)
 
-_NUMPY_CODES = {
+_NUMPY_CODES: Final = {
     "B": "u1",
     "H": "<u2",
     "I": "<u4",
@@ -134,8 +134,8 @@ class Capture:
         return [f for f in out if f is not None]
 
 
-_BY_NAME = {m.name: m for m in BY_TYPE.values()}
-_DTYPES = {m.type_id: _dtype(m) for m in BY_TYPE.values()}
+_BY_NAME: Final = {m.name: m for m in BY_TYPE.values()}
+_DTYPES: Final = {m.type_id: _dtype(m) for m in BY_TYPE.values()}
 
 
 def decode_capture(data: bytes | bytearray | memoryview, *, final: bool = True) -> Capture:

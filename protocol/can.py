@@ -22,24 +22,24 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 from protocol.catalogue import PARAMS_BY_NAME
 from protocol.errors import FrameError
 from protocol.fields import BINARY_ANGLE_32_RAD, Field, Number
 
-_BASE_PARAM = PARAMS_BY_NAME["can_base_id"]
+_BASE_PARAM: Final = PARAMS_BY_NAME["can_base_id"]
 #: The base identifier of a device left at its default configuration (``can_base_id``).
-DEFAULT_BASE_ID = _BASE_PARAM.default
+DEFAULT_BASE_ID: Final = _BASE_PARAM.default
 #: The highest base: the 16 identifiers from it must all be 11-bit (0x7F0 + 15 = 0x7FF).
-MAX_BASE_ID = _BASE_PARAM.hi
+MAX_BASE_ID: Final = _BASE_PARAM.hi
 #: Identifiers the device reserves from its base (base .. base + 15).
-ID_SPAN = 16
-MAX_STANDARD_ID = 0x7FF
+ID_SPAN: Final = 16
+MAX_STANDARD_ID: Final = 0x7FF
 #: ``pose_sync`` leads the group of every pose whose pose_seq is a multiple of this ...
-SYNC_EVERY_POSES = 16
+SYNC_EVERY_POSES: Final = 16
 #: ... and of any pose this long (device time, µs) or more after the last one that had it.
-SYNC_EVERY_US = 1_000_000
+SYNC_EVERY_US: Final = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -75,9 +75,9 @@ class CanMessage:
         return base + self.offset
 
 
-_SEQ = Field("seq", "u8", wrap=True, doc="low byte of pose_seq")
+_SEQ: Final = Field("seq", "u8", wrap=True, doc="low byte of pose_seq")
 
-CAN_MESSAGES: tuple[CanMessage, ...] = (
+CAN_MESSAGES: Final[tuple[CanMessage, ...]] = (
     CanMessage(
         "pose_a",
         0x0,
@@ -192,16 +192,16 @@ CAN_MESSAGES: tuple[CanMessage, ...] = (
 )
 
 #: Offsets of the 16 that no frame of this version uses: reserved, never sent.
-RESERVED_OFFSETS: tuple[int, ...] = tuple(
+RESERVED_OFFSETS: Final[tuple[int, ...]] = tuple(
     o for o in range(16) if o not in {m.offset for m in CAN_MESSAGES}
 )
 
-CAN_BY_NAME: Mapping[str, CanMessage] = {m.name: m for m in CAN_MESSAGES}
-CAN_BY_OFFSET: Mapping[int, CanMessage] = {m.offset: m for m in CAN_MESSAGES}
+CAN_BY_NAME: Final[Mapping[str, CanMessage]] = {m.name: m for m in CAN_MESSAGES}
+CAN_BY_OFFSET: Final[Mapping[int, CanMessage]] = {m.offset: m for m in CAN_MESSAGES}
 
 #: The frames of one pose, in transmission order; the last completes the pose (``pose_sync``
 #: leads them when :func:`needs_sync` says so).
-POSE_FRAMES = ("pose_a", "pose_b", "pose_c")
+POSE_FRAMES: Final = ("pose_a", "pose_b", "pose_c")
 
 
 def needs_sync(pose_seq: int, t_us: int, last_sync_t_us: int | None) -> bool:

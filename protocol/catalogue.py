@@ -12,16 +12,16 @@ import math
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Final, Literal
 
 from protocol.errors import ConfigError
 from protocol.fields import BINARY_ANGLE_32_RAD, STRUCT_CODES, Field
 
 #: Major protocol version: byte 2 of every frame. A decoder refuses frames of another major.
-PROTOCOL_MAJOR = 1
+PROTOCOL_MAJOR: Final = 1
 #: Minor protocol version: messages may grow at the end; older decoders ignore extra bytes.
 #: 1.1 added the VALUE_CLAMPED status bit and the CAN frames pose_sync and raw_counts.
-PROTOCOL_MINOR = 1
+PROTOCOL_MINOR: Final = 1
 
 Direction = Literal["to_host", "to_device"]
 
@@ -96,7 +96,7 @@ class StatusFlag(enum.IntFlag):
 
 
 #: What each status flag means (used by the specification and tools).
-FLAG_DOCS: Mapping[StatusFlag, str] = {
+FLAG_DOCS: Final[Mapping[StatusFlag, str]] = {
     StatusFlag.GYRO_TIMEOUT: "no valid gyro frame for longer than gyro_timeout_ms (a fault)",
     StatusFlag.GYRO_FRAME_BAD: "since the last pose: a gyro frame failed CRC/sequence/length",
     StatusFlag.GYRO_STATUS: "the gyro's own status byte reports a sensor fault",
@@ -115,9 +115,9 @@ FLAG_DOCS: Mapping[StatusFlag, str] = {
 }
 
 
-STATE_MASK = 0x0003
+STATE_MASK: Final = 0x0003
 #: Bits no version 1.1 device sets; a host treats them as reserved.
-STATUS_RESERVED_MASK = 0xE000
+STATUS_RESERVED_MASK: Final = 0xE000
 
 
 def status_text(status: int) -> str:
@@ -142,9 +142,9 @@ def _status_text(status: int) -> str:
     return "|".join(parts)
 
 
-_STATE_NAMES = {int(s): s.name for s in DeviceState}
-_FLAG_NAMES = tuple((int(flag), flag.name or "") for flag in StatusFlag)
-_STATUS_TEXT: dict[int, str] = {}
+_STATE_NAMES: Final = {int(s): s.name for s in DeviceState}
+_FLAG_NAMES: Final = tuple((int(flag), flag.name or "") for flag in StatusFlag)
+_STATUS_TEXT: Final[dict[int, str]] = {}
 
 
 # --------------------------------------------------------------------------------------------
@@ -167,7 +167,7 @@ class ErrorCode(enum.IntEnum):
 
 
 #: What each error code means (used by the specification and tools).
-ERROR_DOCS: Mapping[ErrorCode, str] = {
+ERROR_DOCS: Final[Mapping[ErrorCode, str]] = {
     ErrorCode.UNKNOWN_TYPE: "the request type is not one this device implements",
     ErrorCode.BAD_LENGTH: "the payload is shorter than the request needs",
     ErrorCode.UNKNOWN_PARAM: "no configuration parameter has this id",
@@ -184,7 +184,7 @@ ERROR_DOCS: Mapping[ErrorCode, str] = {
 # Serial messages
 # --------------------------------------------------------------------------------------------
 
-_RAD = BINARY_ANGLE_32_RAD
+_RAD: Final = BINARY_ANGLE_32_RAD
 
 
 def _pose_fields() -> tuple[Field, ...]:
@@ -202,7 +202,7 @@ def _pose_fields() -> tuple[Field, ...]:
     )
 
 
-MESSAGES: tuple[Message, ...] = (
+MESSAGES: Final[tuple[Message, ...]] = (
     # ---- stream, device -> host -------------------------------------------------------------
     Message(
         "pose",
@@ -442,7 +442,7 @@ class ResetKind(enum.IntEnum):
 
 
 #: What each reset kind means (used by the specification and tools).
-RESET_DOCS: Mapping[ResetKind, str] = {
+RESET_DOCS: Final[Mapping[ResetKind, str]] = {
     ResetKind.POSE: "pose and velocity to zero, heading to zero; bias kept",
     ResetKind.BIAS: "re-estimate the gyro bias (the robot must be still)",
     ResetKind.DEFAULTS: "load the default configuration into RAM (not saved)",
@@ -458,11 +458,11 @@ class StreamContent(enum.IntFlag):
     RAW = 4
 
 
-BY_NAME: Mapping[str, Message] = {m.name: m for m in MESSAGES}
-BY_TYPE: Mapping[int, Message] = {m.type_id: m for m in MESSAGES}
+BY_NAME: Final[Mapping[str, Message]] = {m.name: m for m in MESSAGES}
+BY_TYPE: Final[Mapping[int, Message]] = {m.type_id: m for m in MESSAGES}
 
 #: Largest payload any version-1 frame may carry; a longer length byte is a false start.
-MAX_PAYLOAD = 64
+MAX_PAYLOAD: Final = 64
 
 
 def message(name: str) -> Message:
@@ -567,13 +567,13 @@ class Param:
         return raw if self.scale is None else raw * self.scale
 
 
-Q30 = 2.0**-30
-_UM = 1e-6
+Q30: Final = 2.0**-30
+_UM: Final = 1e-6
 
-_G = 1 << 30  # 1.0 in Q2.30
+_G: Final = 1 << 30  # 1.0 in Q2.30
 
 # fmt: off
-PARAMS: tuple[Param, ...] = (
+PARAMS: Final[tuple[Param, ...]] = (
     #     id  name                  unit     scale  lo          hi          default
     Param(1,  "step_us",            "us",    None,  250,        20000,      1000,
           "dead-reckoning period ΔT", at_boot=True),
@@ -629,8 +629,8 @@ PARAMS: tuple[Param, ...] = (
 )
 # fmt: on
 
-PARAMS_BY_ID: Mapping[int, Param] = {p.id: p for p in PARAMS}
-PARAMS_BY_NAME: Mapping[str, Param] = {p.name: p for p in PARAMS}
+PARAMS_BY_ID: Final[Mapping[int, Param]] = {p.id: p for p in PARAMS}
+PARAMS_BY_NAME: Final[Mapping[str, Param]] = {p.name: p for p in PARAMS}
 
 
 def param(key: str | int) -> Param:

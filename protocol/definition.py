@@ -13,7 +13,7 @@ angles: 2π/2³², also given as ``scale_text``); ``min`` and ``max`` are raw in
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Final
 
 from protocol.can import (
     CAN_MESSAGES,
@@ -42,7 +42,7 @@ from protocol.fields import Field
 from protocol.framing import CRC_SIZE, HEADER_SIZE, SYNC
 
 #: Bumped when the layout of this file changes (not the protocol's version).
-SCHEMA_VERSION = 1
+SCHEMA_VERSION: Final = 1
 
 
 def _scale_text(f: Field) -> str | None:

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Final
 
 from protocol.errors import FieldRangeError
 
 #: Field kind -> (bits, signed). 24-bit kinds appear only in CAN frames.
-KINDS: dict[str, tuple[int, bool]] = {
+KINDS: Final[dict[str, tuple[int, bool]]] = {
     "u8": (8, False),
     "u16": (16, False),
     "u24": (24, False),
@@ -31,7 +32,7 @@ KINDS: dict[str, tuple[int, bool]] = {
 }
 
 #: struct format character of each kind that struct can pack directly.
-STRUCT_CODES: dict[str, str] = {
+STRUCT_CODES: Final[dict[str, str]] = {
     "u8": "B",
     "u16": "H",
     "u32": "I",
@@ -43,7 +44,7 @@ STRUCT_CODES: dict[str, str] = {
 }
 
 #: Scale of a 32-bit binary angle: 2**32 counts per turn, in rad per count.
-BINARY_ANGLE_32_RAD = 2.0 * math.pi / 2.0**32
+BINARY_ANGLE_32_RAD: Final = 2.0 * math.pi / 2.0**32
 
 Number = int | float
 

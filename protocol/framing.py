@@ -21,20 +21,20 @@ import struct
 import zlib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 from protocol.catalogue import BY_TYPE, MAX_PAYLOAD, PROTOCOL_MAJOR, Message, message
 from protocol.errors import CrcError, FrameError
 from protocol.fields import Number
 
-SYNC = b"\xa5\x5a"
-HEADER_SIZE = 6
-CRC_SIZE = 4
-OVERHEAD = HEADER_SIZE + CRC_SIZE
-MAX_FRAME = OVERHEAD + MAX_PAYLOAD
+SYNC: Final = b"\xa5\x5a"
+HEADER_SIZE: Final = 6
+CRC_SIZE: Final = 4
+OVERHEAD: Final = HEADER_SIZE + CRC_SIZE
+MAX_FRAME: Final = OVERHEAD + MAX_PAYLOAD
 
-_HEADER = struct.Struct("<2sBBBB")
-_CRC = struct.Struct("<I")
+_HEADER: Final = struct.Struct("<2sBBBB")
+_CRC: Final = struct.Struct("<I")
 
 
 class Frame(NamedTuple):
@@ -196,7 +196,7 @@ class _Layout(NamedTuple):
     size: int
 
 
-_LAYOUTS: dict[int, _Layout] = {
+_LAYOUTS: Final[dict[int, _Layout]] = {
     m.type_id: _Layout(
         m.name, m.struct.unpack_from, tuple((f.name, f.scale) for f in m.fields), m.size
     )

@@ -19,18 +19,18 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Literal
+from typing import Final, Literal
 
 from firmware_model.mcu import Irq
 
 #: Firmware version reported by ``info`` (major, minor, patch).
-FW_VERSION = (1, 0, 0)
+FW_VERSION: Final = (1, 0, 0)
 #: Default device identifier (the C port reads the 96-bit unique ID and folds it to 32 bits).
-DEFAULT_DEVICE_ID = 0x4F505753  # "OPWS"
+DEFAULT_DEVICE_ID: Final = 0x4F505753  # "OPWS"
 
 #: GPIO pins (= EXTI lines) of the encoder channels, in world line order.
 PIN_X_A, PIN_X_B, PIN_Y_A, PIN_Y_B = 0, 1, 2, 3
-ENCODER_LINES = 0b1111
+ENCODER_LINES: Final = 0b1111
 
 #: NVIC priorities (0 = highest). Why this order: an encoder edge is lost if its pending bit
 #: is still set at the next edge, so EXTI must never wait behind anything; a gyro byte is lost
@@ -40,17 +40,17 @@ ENCODER_LINES = 0b1111
 #: host RX handler (tens of cycles) goes above the tick, which then latches its counters at
 #: most one request byte late; CAN frames wait in a 3-deep FIFO; transmit refills, the flash
 #: state machine and the command handler (PendSV) have no deadline below a millisecond.
-PRIO_EXTI = 0
-PRIO_GYRO = 1
-PRIO_HOST_RX = 2
-PRIO_TICK = 3
-PRIO_CAN_RX = 4
-PRIO_TX = 5
-PRIO_FLASH = 6
-PRIO_PENDSV = 15
+PRIO_EXTI: Final = 0
+PRIO_GYRO: Final = 1
+PRIO_HOST_RX: Final = 2
+PRIO_TICK: Final = 3
+PRIO_CAN_RX: Final = 4
+PRIO_TX: Final = 5
+PRIO_FLASH: Final = 6
+PRIO_PENDSV: Final = 15
 
 #: Interrupts the firmware uses, with their priorities (for the documentation and tests).
-IRQ_PRIORITIES: dict[Irq, int] = {
+IRQ_PRIORITIES: Final[dict[Irq, int]] = {
     Irq.EXTI0: PRIO_EXTI,
     Irq.EXTI1: PRIO_EXTI,
     Irq.EXTI2: PRIO_EXTI,
@@ -69,24 +69,24 @@ IRQ_PRIORITIES: dict[Irq, int] = {
 #: Gyro receive DMA ring (bytes). Half of it (512 bytes, 14 frames) must be drained within
 #: 5.6 ms at 921 600 baud: the idle line does it after every frame, the half/complete
 #: transfer interrupts cover a gyro that streams without gaps.
-GYRO_DMA_BYTES = 1024
+GYRO_DMA_BYTES: Final = 1024
 #: Serial transmit ring (bytes) and the part of it only replies may use, so that a stream
 #: that saturates the link never starves the command replies.
-TX_RING_BYTES = 1024
-TX_REPLY_RESERVE = 160
+TX_RING_BYTES: Final = 1024
+TX_REPLY_RESERVE: Final = 160
 #: CAN frames waiting for a mailbox (software queue behind the three hardware mailboxes), and
 #: the places only replies may use (the longest reply, info, is 36 bytes: 5 tunnel frames).
-CAN_QUEUE_FRAMES = 32
-CAN_REPLY_RESERVE = 10
+CAN_QUEUE_FRAMES: Final = 32
+CAN_REPLY_RESERVE: Final = 10
 #: Requests parsed but not yet handled (each slot holds one frame of up to 74 bytes).
-REQUEST_QUEUE = 8
+REQUEST_QUEUE: Final = 8
 #: TIM6 ticks between two housekeeping runs of PendSV (watchdog reload).
-HOUSEKEEPING_TICKS = 50
+HOUSEKEEPING_TICKS: Final = 50
 #: IWDG: prescaler /16 (PR = 2) and reload 500: 500 * 16 / 32 kHz = 250 ms without a reload.
-IWDG_PR = 2
-IWDG_RLR = 500
+IWDG_PR: Final = 2
+IWDG_RLR: Final = 500
 #: A gyro that has sent no valid frame this long after boot puts the device in FAULT.
-BOOT_GYRO_WAIT_MS = 1000
+BOOT_GYRO_WAIT_MS: Final = 1000
 
 
 class Link(enum.StrEnum):

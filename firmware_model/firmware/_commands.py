@@ -31,7 +31,7 @@ request); the checks that decide a NACK are pure functions (:func:`check_set_con
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple, Protocol
+from typing import Final, NamedTuple, Protocol
 
 from firmware_model.firmware._board import FW_VERSION, Link
 from firmware_model.firmware._devcosts import PENDSV
@@ -48,11 +48,11 @@ from protocol.catalogue import (
     ResetKind,
 )
 
-_P_BIAS_TIME = PARAMS_BY_NAME["bias_time_ms"].id
-_P_DIVIDER = PARAMS_BY_NAME["stream_divider"]
-_P_CONTENT = PARAMS_BY_NAME["stream_content"]
-_DISPATCH = int(PENDSV.dispatch)
-_RESET_KINDS = frozenset(int(k) for k in ResetKind)
+_P_BIAS_TIME: Final = PARAMS_BY_NAME["bias_time_ms"].id
+_P_DIVIDER: Final = PARAMS_BY_NAME["stream_divider"]
+_P_CONTENT: Final = PARAMS_BY_NAME["stream_content"]
+_DISPATCH: Final = int(PENDSV.dispatch)
+_RESET_KINDS: Final = frozenset(int(k) for k in ResetKind)
 
 
 class Identity(NamedTuple):
@@ -308,7 +308,7 @@ def _set_stream(fw: CommandTarget, link: Link, f: RawFrame, v: tuple[int, ...]) 
     return cost + ack(fw, link, f)
 
 
-_HANDLERS: dict[str, Callable[[CommandTarget, Link, RawFrame, tuple[int, ...]], int]] = {
+_HANDLERS: Final[dict[str, Callable[[CommandTarget, Link, RawFrame, tuple[int, ...]], int]]] = {
     "ping": _ping,
     "get_info": _get_info,
     "set_pose": _set_pose,

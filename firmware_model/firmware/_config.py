@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Final
 
 from firmware_model.firmware._intmath import (
     MASK64,
@@ -30,10 +31,10 @@ from protocol.catalogue import PARAMS, param
 from protocol.errors import ConfigError
 
 #: Integration methods by the raw value of the ``integration`` parameter.
-METHODS = ("euler", "midpoint", "exact")
+METHODS: Final = ("euler", "midpoint", "exact")
 #: Counts a wheel should have rolled, by the gyro's rotation about the robot centre, while it
 #: moved at most ``STALL_COUNTS``, before it is flagged as stalled (docs/firmware.md).
-STALL_EXPECTED_COUNTS = 64
+STALL_EXPECTED_COUNTS: Final = 64
 
 
 @dataclass(frozen=True)

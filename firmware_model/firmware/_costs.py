@@ -26,11 +26,11 @@ import json
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 #: The measured table (``opws cycles --write``): found through the package, not ``__file__``,
 #: which a compiled build sets to the place of its shared library.
-TABLE_PATH = Path(str(files("firmware_model.firmware").joinpath("cycles_m4.json")))
+TABLE_PATH: Final = Path(str(files("firmware_model.firmware").joinpath("cycles_m4.json")))
 
 
 def _load() -> dict[str, Any]:
@@ -40,9 +40,9 @@ def _load() -> dict[str, Any]:
     return doc
 
 
-TABLE = _load()
-_H: dict[str, dict[str, Any]] = TABLE["handlers"]
-_FIT: dict[str, dict[str, float]] = TABLE["fits"]
+TABLE: Final = _load()
+_H: Final[dict[str, dict[str, Any]]] = TABLE["handlers"]
+_FIT: Final[dict[str, dict[str, float]]] = TABLE["fits"]
 
 
 @dataclass(frozen=True)
@@ -79,41 +79,45 @@ def _why(*names: str) -> str:
 
 # ---- encoders ------------------------------------------------------------------------------
 
-QUAD_EDGE = Cost(
+QUAD_EDGE: Final = Cost(
     _mid("quad_edge", "quad_edge_still"),
     "opws_quad_edge, a legal or unchanged transition: " + _why("quad_edge", "quad_edge_still"),
 )
-QUAD_EDGE_ILLEGAL = Cost(
+QUAD_EDGE_ILLEGAL: Final = Cost(
     _measured("quad_edge_illegal"),
     "opws_quad_edge, both pins changed: " + _why("quad_edge_illegal"),
 )
-TIMER_READ = Cost(_mid("timer_read"), "opws_timer_read: " + _why("timer_read"))
+TIMER_READ: Final = Cost(_mid("timer_read"), "opws_timer_read: " + _why("timer_read"))
 
 # ---- gyro receiver -------------------------------------------------------------------------
 
-GYRO_DELTA = Cost(_mid("gyro_delta"), "opws_add_gyro_delta (the sink): " + _why("gyro_delta"))
-F32_TO_BA64 = Cost(
+GYRO_DELTA: Final = Cost(
+    _mid("gyro_delta"), "opws_add_gyro_delta (the sink): " + _why("gyro_delta")
+)
+F32_TO_BA64: Final = Cost(
     _mid("gyro_word") - GYRO_DELTA.cycles,
     "opws_add_gyro_word less GYRO_DELTA: the float32 -> BA64 conversion; " + _why("gyro_word"),
 )
-RX_HUNT = Cost(_mid("rx_hunt"), "opws_gyro_feed_byte while hunting the header: " + _why("rx_hunt"))
-RX_COLLECT = Cost(
+RX_HUNT: Final = Cost(
+    _mid("rx_hunt"), "opws_gyro_feed_byte while hunting the header: " + _why("rx_hunt")
+)
+RX_COLLECT: Final = Cost(
     _mid("rx_collect", "rx_collect_tail"),
     "opws_gyro_feed_byte inside a frame: " + _why("rx_collect", "rx_collect_tail"),
 )
 #: The 36th byte's common part: the cheapest CRC-valid end (a format refusal) less a byte.
-FRAME_CHECK = Cost(
+FRAME_CHECK: Final = Cost(
     _measured("rx_frame_refuse_format") - RX_COLLECT.cycles,
     "36th byte, CRC compare and format check (the format refusal's path less RX_COLLECT): "
     + _why("rx_frame_refuse_format"),
 )
-FRAME_ACCEPT = Cost(
+FRAME_ACCEPT: Final = Cost(
     _measured("rx_frame_accept") - RX_COLLECT.cycles - FRAME_CHECK.cycles - GYRO_DELTA.cycles,
     "36th byte of an accepted frame less RX_COLLECT, FRAME_CHECK and the sink: the six "
     "NaN/Inf checks, sequence bookkeeping, float32 -> BA64; " + _why("rx_frame_accept"),
 )
 #: Each refusing end of the 36th byte beyond FRAME_CHECK (``crc``: folded into RESYNC_BASE).
-FRAME_REFUSE: dict[str, Cost] = {
+FRAME_REFUSE: Final[dict[str, Cost]] = {
     reason: Cost(
         max(0, _measured(f"rx_frame_refuse_{reason}") - RX_COLLECT.cycles - FRAME_CHECK.cycles),
         f"36th byte refused ({reason}) less RX_COLLECT and FRAME_CHECK: "
@@ -122,70 +126,72 @@ FRAME_REFUSE: dict[str, Cost] = {
     for reason in ("format", "stuck", "nan", "status", "range")
 }
 FRAME_REFUSE["crc"] = Cost(0, "a CRC failure's refusal: folded into RESYNC_BASE (fit)")
-RESYNC_BASE = Cost(
+RESYNC_BASE: Final = Cost(
     round(_FIT["resync"]["base"]) - FRAME_CHECK.cycles,
     "after a CRC failure, less FRAME_CHECK: least-squares fit over rx_frame_crc "
     f"({_H['rx_frame_crc']['min_cycles']}..{_H['rx_frame_crc']['cycles']} cycles, 8 calls)",
 )
-RESYNC_PER_KEPT = Cost(
+RESYNC_PER_KEPT: Final = Cost(
     round(_FIT["resync"]["per_kept"]),
     "per byte kept after the next header, moved to the buffer start (fit over rx_frame_crc; "
     "the scan for that header, 35 - kept bytes, is folded into the base)",
 )
-RX_CRC_PER_BYTE = Cost(
+RX_CRC_PER_BYTE: Final = Cost(
     round(_FIT["resync"]["per_crc_byte"]),
     "per kept byte re-entered into the CRC (fit over rx_frame_crc)",
 )
-CHUNK_BASE = Cost(
+CHUNK_BASE: Final = Cost(
     max(0, round(_FIT["chunk"]["base"])),
     "opws_gyro_feed per chunk: least-squares fit over the gyro_chunk_* paths",
 )
-CHUNK_SKIP = Cost(
+CHUNK_SKIP: Final = Cost(
     round(_FIT["chunk"]["per_skipped"]), "per garbage byte skipped while hunting (fit)"
 )
-CHUNK_CALL = Cost(
+CHUNK_CALL: Final = Cost(
     round(_FIT["chunk"]["per_byte_call"]),
     "per byte through the byte path, beyond its RX_HUNT/RX_COLLECT (the call; fit)",
 )
-CHUNK_FRAME = Cost(
+CHUNK_FRAME: Final = Cost(
     round(_FIT["chunk"]["per_whole_frame"]),
     "a whole frame taken in one piece, before FRAME_CHECK: CRC of 28 bytes, 36-byte copy (fit)",
 )
-CHUNK_CRC_MISS = Cost(
+CHUNK_CRC_MISS: Final = Cost(
     round(_FIT["chunk"]["per_crc_miss"]),
     "a header whose whole-frame CRC fails, before the byte path takes over (fit)",
 )
 
 # ---- the odometry step ---------------------------------------------------------------------
 
-SIN_COS = Cost(_mid("sin_cos"), "opws_sin_cos_q62 (9 inlined 64x64 products): " + _why("sin_cos"))
-DERIVE = Cost(
+SIN_COS: Final = Cost(
+    _mid("sin_cos"), "opws_sin_cos_q62 (9 inlined 64x64 products): " + _why("sin_cos")
+)
+DERIVE: Final = Cost(
     _mid("derive"),
     "opws_derive: two wheel constants (128-bit products, uint64 divisions by __aeabi_uldivmod), "
     "sec/tan of alpha, sin/cos of the unit yaw and the 2x2 reading inverse, Q scales, the "
     "stall check's levers (sin/cos of both angles again) and thresholds: " + _why("derive"),
 )
-BIAS_STEP = Cost(
+BIAS_STEP: Final = Cost(
     _mid("step_bias_estimating"),
     "a step while estimating the bias (the pose held): " + _why("step_bias_estimating"),
 )
-BIAS_FINISH = Cost(
+BIAS_FINISH: Final = Cost(
     _measured("step_bias_finish") - BIAS_STEP.cycles,
     "the last estimating step less BIAS_STEP: the int64 division (__aeabi_ldivmod); "
     + _why("step_bias_finish"),
 )
-SET_POSE = Cost(
+SET_POSE: Final = Cost(
     _mid("step_set_pose_odometer") - _mid("step_exact_odometer"),
     "a pending set_pose applied by the step (sin/cos of the new heading, shifts): "
     + _why("step_set_pose_odometer", "step_exact_odometer"),
 )
-SET_POSE_CENTRE = Cost(
+SET_POSE_CENTRE: Final = Cost(
     _mid("step_set_pose_centre") - _mid("step_exact_centre") - SET_POSE.cycles,
     "its lever arm back from the set centre to the odometer origin: "
     + _why("step_set_pose_centre", "step_exact_centre"),
 )
 
-_METHODS = ("euler", "midpoint", "exact")
+_METHODS: Final = ("euler", "midpoint", "exact")
 
 
 @dataclass(frozen=True)

@@ -11,11 +11,12 @@ calculation unit"), so the C port may use the hardware for whole words.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import Final
 
 import crcmod.predefined
 
-POLY = 0x04C11DB7
-INIT = 0xFFFFFFFF
+POLY: Final = 0x04C11DB7
+INIT: Final = 0xFFFFFFFF
 
 
 def _build_table() -> tuple[int, ...]:
@@ -30,7 +31,7 @@ def _build_table() -> tuple[int, ...]:
 
 
 #: MSB-first table: ``TABLE[i]`` is the CRC register after shifting byte ``i`` through it.
-TABLE: tuple[int, ...] = _build_table()
+TABLE: Final[tuple[int, ...]] = _build_table()
 
 
 def crc32_mpeg2(data: Iterable[int], crc: int = INIT) -> int:

@@ -13,6 +13,8 @@ architecture"), estimates to +-30 %, and every one says so in its reason ("decla
 
 from __future__ import annotations
 
+from typing import Final
+
 from firmware_model.firmware import _costs, _flashcfg
 from firmware_model.mcu import CostTable
 from protocol.catalogue import PARAMS
@@ -29,16 +31,16 @@ def _table(name: str, **paths: tuple[int, str]) -> CostTable:
 
 
 #: The flash record the save, verify and restart paths decode: one entry per parameter.
-FLASH_ENTRIES = len(PARAMS)
+FLASH_ENTRIES: Final = len(PARAMS)
 #: Bytes under a slot's CRC-32: the header and the entries (12 + 6 per entry).
-FLASH_CRC_BYTES = _flashcfg._HEAD.size + FLASH_ENTRIES * _flashcfg._ENTRY.size
-_VERIFY = 9 * FLASH_CRC_BYTES + 6 * FLASH_ENTRIES + 52
-_REBOOT_SLOTS = 2 * (9 * FLASH_CRC_BYTES + 10 * FLASH_ENTRIES)
+FLASH_CRC_BYTES: Final = _flashcfg._HEAD.size + FLASH_ENTRIES * _flashcfg._ENTRY.size
+_VERIFY: Final = 9 * FLASH_CRC_BYTES + 6 * FLASH_ENTRIES + 52
+_REBOOT_SLOTS: Final = 2 * (9 * FLASH_CRC_BYTES + 10 * FLASH_ENTRIES)
 
-_FRAME = _costs.TABLE["fits"]["frame"]
+_FRAME: Final = _costs.TABLE["fits"]["frame"]
 #: Measured: opws_frame_encode's cost without payload, and per payload byte (copy and CRC).
-FRAME_BASE = round(_FRAME["base"])
-FRAME_PER_BYTE = round(_FRAME["per_payload_byte"])
+FRAME_BASE: Final = round(_FRAME["base"])
+FRAME_PER_BYTE: Final = round(_FRAME["per_payload_byte"])
 
 
 def frame_build_cycles(payload_bytes: int) -> int:
@@ -49,7 +51,7 @@ def frame_build_cycles(payload_bytes: int) -> int:
 
 
 #: Measured: the stream frames built by their own packers (opws_pose_frame, ...velocity..., raw).
-STREAM_FRAME = {
+STREAM_FRAME: Final = {
     name: int(_costs.TABLE["handlers"][f"{name}_frame"]["cycles"])
     for name in ("pose", "velocity", "raw")
 }
@@ -66,7 +68,7 @@ def serial_frame_cycles(payload_bytes: int) -> int:
     return frame_build_cycles(payload_bytes) + ring_copy_cycles(10 + payload_bytes)
 
 
-EDGE = _table(
+EDGE: Final = _table(
     "EXTI encoder edge (EXTI0..3)",
     legal=(
         6 + _costs.QUAD_EDGE.cycles,
@@ -80,7 +82,7 @@ EDGE = _table(
     ),
 )
 
-GYRO = _table(
+GYRO: Final = _table(
     "gyro input (USART1, DMA2_Stream2)",
     rxne=(4, "USART1_SR then USART1_DR read (2 + 2), ahead of the parser's byte path"),
     idle=(
@@ -91,7 +93,7 @@ GYRO = _table(
     dma=(5, "DMA2 LISR read and LIFCR write to clear HTIF/TCIF (3), call of the ring drain (2)"),
 )
 
-TICK = _table(
+TICK: Final = _table(
     "TIM6 tick: latch, step, stream",
     entry=(
         26,
@@ -141,7 +143,7 @@ TICK = _table(
     ),
 )
 
-TX = _table(
+TX: Final = _table(
     "transmit (DMA1_Stream6 TC, CAN1_TX, and the kick from other handlers)",
     kick=(
         16,
@@ -153,7 +155,7 @@ TX = _table(
     can_move=(16, "one queued frame into a free mailbox: 4 register stores, TXRQ, index (16)"),
 )
 
-HOST_RX = _table(
+HOST_RX: Final = _table(
     "host request bytes (USART2 RXNE, CAN1_RX0)",
     usart=(4, "USART2_SR then USART2_DR read (2 + 2), ahead of the parser"),
     can_frame=(
@@ -181,7 +183,7 @@ HOST_RX = _table(
     queue_full=(10, "request queue full: frame counted and dropped (10)"),
 )
 
-FLASH = _table(
+FLASH: Final = _table(
     "flash save state machine (FLASH EOP)",
     step=(
         18,
@@ -197,7 +199,7 @@ FLASH = _table(
     error=(20, "WRPERR/PGAERR/PGSERR seen: lock the flash, queue a FLASH_ERROR nack (20)"),
 )
 
-PENDSV = _table(
+PENDSV: Final = _table(
     "PendSV: requests and housekeeping",
     base=(20, "entry bookkeeping: read and clear the work flags (12), loop over the queue (8)"),
     housekeeping=(8, "IWDG_KR = 0xAAAA (2), CONFIG_UNSAVED refresh flag (6)"),

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import asdict, dataclass
+from typing import Final
 
 from firmware_model.firmware import _commands
 from firmware_model.firmware._board import (
@@ -124,10 +125,10 @@ from protocol.catalogue import (
     StreamContent,
 )
 
-_ID = {p.name: p.id for p in PARAMS_BY_NAME.values()}
+_ID: Final = {p.name: p.id for p in PARAMS_BY_NAME.values()}
 #: Parameters the odometry core derives its constants from (a change reconfigures it), in
 #: catalogue order.
-CORE_PARAMS = (
+CORE_PARAMS: Final = (
     "integration",
     "counts_per_rev_x",
     "counts_per_rev_y",
@@ -149,34 +150,34 @@ CORE_PARAMS = (
     "gyro_timeout_ms",
     "unit_yaw_rad",
 )
-_BOOT_PARAMS = tuple(p.id for p in PARAMS_BY_NAME.values() if p.at_boot)
-_FRAME_COST = {
+_BOOT_PARAMS: Final = tuple(p.id for p in PARAMS_BY_NAME.values() if p.at_boot)
+_FRAME_COST: Final = {
     POSE.type_id: int(TICK.pose_frame),
     VELOCITY.type_id: int(TICK.velocity_frame),
     RAW.type_id: int(TICK.raw_frame),
 }
-_ENC_FLAGS = (int(StatusFlag.ENC_X_FAULT), int(StatusFlag.ENC_Y_FAULT))
-_GYRO_TIMEOUT = int(StatusFlag.GYRO_TIMEOUT)
-_BOOT = int(DeviceState.BOOT)
-_FAULT = int(DeviceState.FAULT)
-_BIAS = int(DeviceState.BIAS_ESTIMATION)
-_READY = int(DeviceState.READY)
-_CONFIG_DEFAULTS = int(StatusFlag.CONFIG_DEFAULTS)
-_CONFIG_UNSAVED = int(StatusFlag.CONFIG_UNSAVED)
-_TX_OVERFLOW = int(StatusFlag.TX_OVERFLOW)
-_CLAMPED = int(StatusFlag.VALUE_CLAMPED)
-_TICK_ENTRY = int(TICK.entry)
-_TICK_EXTI = int(TICK.entry) + int(TICK.latch_exti)
-_LATCH_TIMER = int(TICK.latch_timer)
-_STREAM_BASE = int(TICK.status) + int(TICK.enc_faults) + int(TICK.room_check)
-_KICK = int(TX.kick)
-_CLEAR_LATCHED = int(TICK.clear_latched)
-_POSE_FRAME_COST = _FRAME_COST[POSE.type_id]
+_ENC_FLAGS: Final = (int(StatusFlag.ENC_X_FAULT), int(StatusFlag.ENC_Y_FAULT))
+_GYRO_TIMEOUT: Final = int(StatusFlag.GYRO_TIMEOUT)
+_BOOT: Final = int(DeviceState.BOOT)
+_FAULT: Final = int(DeviceState.FAULT)
+_BIAS: Final = int(DeviceState.BIAS_ESTIMATION)
+_READY: Final = int(DeviceState.READY)
+_CONFIG_DEFAULTS: Final = int(StatusFlag.CONFIG_DEFAULTS)
+_CONFIG_UNSAVED: Final = int(StatusFlag.CONFIG_UNSAVED)
+_TX_OVERFLOW: Final = int(StatusFlag.TX_OVERFLOW)
+_CLAMPED: Final = int(StatusFlag.VALUE_CLAMPED)
+_TICK_ENTRY: Final = int(TICK.entry)
+_TICK_EXTI: Final = int(TICK.entry) + int(TICK.latch_exti)
+_LATCH_TIMER: Final = int(TICK.latch_timer)
+_STREAM_BASE: Final = int(TICK.status) + int(TICK.enc_faults) + int(TICK.room_check)
+_KICK: Final = int(TX.kick)
+_CLEAR_LATCHED: Final = int(TICK.clear_latched)
+_POSE_FRAME_COST: Final = _FRAME_COST[POSE.type_id]
 #: A value streamed as int32 that sits at one of these was clamped to it (SSAT #32).
-_I32_LIMITS = (INT32_MAX, INT32_MIN)
-_SERIAL = Link.SERIAL  # (an enum class attribute costs a lookup per tick)
-_VELOCITY = int(StreamContent.VELOCITY)
-_RAW = int(StreamContent.RAW)
+_I32_LIMITS: Final = (INT32_MAX, INT32_MIN)
+_SERIAL: Final = Link.SERIAL  # (an enum class attribute costs a lookup per tick)
+_VELOCITY: Final = int(StreamContent.VELOCITY)
+_RAW: Final = int(StreamContent.RAW)
 
 
 def _clamped_mm(value_um: int) -> bool:

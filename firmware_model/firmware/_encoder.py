@@ -15,11 +15,13 @@ Every handler-facing method returns its cycle cost on a Cortex-M4 (``_costs``).
 
 from __future__ import annotations
 
+from typing import Final
+
 from firmware_model.firmware import _costs
 from firmware_model.firmware._intmath import MASK16, wrap_i16, wrap_i32
 
 #: Result of :func:`quad_step` for a transition that changes both A and B.
-ILLEGAL = 2
+ILLEGAL: Final = 2
 
 
 def _build_table() -> tuple[int, ...]:
@@ -33,7 +35,7 @@ def _build_table() -> tuple[int, ...]:
 
 
 #: ``QUAD_TABLE[prev << 2 | new]`` is +1, -1, 0 or ILLEGAL (a const int8_t[16] in C).
-QUAD_TABLE: tuple[int, ...] = _build_table()
+QUAD_TABLE: Final[tuple[int, ...]] = _build_table()
 
 
 def quad_step(prev_ab: int, new_ab: int) -> int:

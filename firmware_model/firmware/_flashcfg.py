@@ -30,20 +30,21 @@ from __future__ import annotations
 import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.firmware._crc import crc32_mpeg2
 from firmware_model.firmware._errors import FirmwareError
 from protocol.catalogue import PARAMS, PARAMS_BY_ID
 
-MAGIC = b"OPWC"
-FORMAT_VERSION = 1
+MAGIC: Final = b"OPWC"
+FORMAT_VERSION: Final = 1
 #: Bytes reserved per slot (the C port's linker places two such areas in separate sectors).
-SLOT_SIZE = 256
-ERASED = 0xFF
-_HEAD = struct.Struct("<4sHHI")
-_ENTRY = struct.Struct("<Hi")
-_CRC = struct.Struct("<I")
-MAX_ENTRIES = (SLOT_SIZE - _HEAD.size - _CRC.size) // _ENTRY.size
+SLOT_SIZE: Final = 256
+ERASED: Final = 0xFF
+_HEAD: Final = struct.Struct("<4sHHI")
+_ENTRY: Final = struct.Struct("<Hi")
+_CRC: Final = struct.Struct("<I")
+MAX_ENTRIES: Final = (SLOT_SIZE - _HEAD.size - _CRC.size) // _ENTRY.size
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ import enum
 import struct
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from typing import Final
 
 from firmware_model.firmware import _costs
 from firmware_model.firmware._crc import (
@@ -42,30 +43,30 @@ from firmware_model.firmware._crc import (
 from firmware_model.firmware._qformat import f32_to_ba64
 from protocol.catalogue import StatusFlag
 
-HEADER = b"\xfe\x81\xff\x55"
-FRAME_SIZE = 36
-CRC_SPAN = 32
-_CRC_AFTER_HEADER = crc32_mpeg2(HEADER, INIT)
+HEADER: Final = b"\xfe\x81\xff\x55"
+FRAME_SIZE: Final = 36
+CRC_SPAN: Final = 32
+_CRC_AFTER_HEADER: Final = crc32_mpeg2(HEADER, INIT)
 #: A whole frame's fields: header, the six float32 words, status, sequence, temperature, CRC.
-_FIELDS = struct.Struct(">4s6IBBhI")
+_FIELDS: Final = struct.Struct(">4s6IBBhI")
 _F_STATUS, _F_SEQ, _F_CRC = 7, 8, 10
 #: The exponent bits of a float32 word: all ones is NaN or Inf.
-_EXP_ONES = 0x7F800000
-_FRAME_CHECK = _costs.FRAME_CHECK.cycles
+_EXP_ONES: Final = 0x7F800000
+_FRAME_CHECK: Final = _costs.FRAME_CHECK.cycles
 
-_FRAME_BAD = int(StatusFlag.GYRO_FRAME_BAD)
+_FRAME_BAD: Final = int(StatusFlag.GYRO_FRAME_BAD)
 #: Cycles of each refusing path of the 36th byte beyond FRAME_CHECK (measured, ``_costs``).
-_REFUSE = {name: cost.cycles for name, cost in _costs.FRAME_REFUSE.items()}
-_RX_HUNT = _costs.RX_HUNT.cycles
-_RX_COLLECT = _costs.RX_COLLECT.cycles
-_CHUNK_BASE = _costs.CHUNK_BASE.cycles
-_CHUNK_SKIP = _costs.CHUNK_SKIP.cycles
-_CHUNK_CALL = _costs.CHUNK_CALL.cycles
-_CHUNK_FRAME = _costs.CHUNK_FRAME.cycles
-_CHUNK_CRC_MISS = _costs.CHUNK_CRC_MISS.cycles
-_FRAME_ACCEPT = _costs.FRAME_ACCEPT.cycles
-_SEQ_GAP = int(StatusFlag.GYRO_SEQ_GAP)
-_STATUS = int(StatusFlag.GYRO_STATUS)
+_REFUSE: Final = {name: cost.cycles for name, cost in _costs.FRAME_REFUSE.items()}
+_RX_HUNT: Final = _costs.RX_HUNT.cycles
+_RX_COLLECT: Final = _costs.RX_COLLECT.cycles
+_CHUNK_BASE: Final = _costs.CHUNK_BASE.cycles
+_CHUNK_SKIP: Final = _costs.CHUNK_SKIP.cycles
+_CHUNK_CALL: Final = _costs.CHUNK_CALL.cycles
+_CHUNK_FRAME: Final = _costs.CHUNK_FRAME.cycles
+_CHUNK_CRC_MISS: Final = _costs.CHUNK_CRC_MISS.cycles
+_FRAME_ACCEPT: Final = _costs.FRAME_ACCEPT.cycles
+_SEQ_GAP: Final = int(StatusFlag.GYRO_SEQ_GAP)
+_STATUS: Final = int(StatusFlag.GYRO_STATUS)
 
 #: A sink takes an accepted yaw delta (signed BA64) and returns the cycles it took.
 Sink = Callable[[int], int]
@@ -81,7 +82,7 @@ class FrameFault(enum.IntEnum):
     STUCK = 5  #: same sequence number as the previous frame
 
 
-_FAULT_COUNTER = {
+_FAULT_COUNTER: Final = {
     FrameFault.CRC: "crc_errors",
     FrameFault.FORMAT: "format_errors",
     FrameFault.VALUE: "value_errors",

@@ -20,7 +20,7 @@ gyro streams without gaps; or by an RXNE interrupt per byte. Either path feeds t
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,19 +48,19 @@ from firmware_model.mcu import (
     Mcu,
 )
 
-_QUAD = np.array(QUAD_TABLE, np.int64)
-_MOVE = np.where(_QUAD == ILLEGAL, 0, _QUAD)
-_IS_ILLEGAL = _QUAD == ILLEGAL
-_IS_STILL = _QUAD == 0
+_QUAD: Final = np.array(QUAD_TABLE, np.int64)
+_MOVE: Final = np.where(_QUAD == ILLEGAL, 0, _QUAD)
+_IS_ILLEGAL: Final = _QUAD == ILLEGAL
+_IS_STILL: Final = _QUAD == 0
 #: Pin bits (A at bit 0, B at bit 1 of the axis) -> AB state A << 1 | B.
-_AB_LIST = [0, 2, 1, 3]
-_AB_OF = np.array(_AB_LIST, np.int64)
-_LEGAL = int(EDGE.legal)
-_ILLEGAL = int(EDGE.illegal)
-_GYRO_IDLE = int(GYRO.idle)
-_GYRO_DMA = int(GYRO.dma)
+_AB_LIST: Final = [0, 2, 1, 3]
+_AB_OF: Final = np.array(_AB_LIST, np.int64)
+_LEGAL: Final = int(EDGE.legal)
+_ILLEGAL: Final = int(EDGE.illegal)
+_GYRO_IDLE: Final = int(GYRO.idle)
+_GYRO_DMA: Final = int(GYRO.dma)
 #: Up to this many invocations a plain loop is faster than numpy (measured).
-_SMALL_BATCH = 160
+_SMALL_BATCH: Final = 160
 
 
 def ab_of(idr: int, axis: int) -> int:

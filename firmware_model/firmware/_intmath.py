@@ -18,17 +18,19 @@ them with four ``UMULL``/``UMLAL`` partial products per 64x64 product (see docs/
 
 from __future__ import annotations
 
+from typing import Final
+
 from firmware_model.firmware._errors import FixedPointOverflowError
 
-INT16_MIN = -(1 << 15)
-INT16_MAX = (1 << 15) - 1
-INT32_MIN = -(1 << 31)
-INT32_MAX = (1 << 31) - 1
-INT64_MIN = -(1 << 63)
-INT64_MAX = (1 << 63) - 1
-MASK16 = (1 << 16) - 1
-MASK32 = (1 << 32) - 1
-MASK64 = (1 << 64) - 1
+INT16_MIN: Final = -(1 << 15)
+INT16_MAX: Final = (1 << 15) - 1
+INT32_MIN: Final = -(1 << 31)
+INT32_MAX: Final = (1 << 31) - 1
+INT64_MIN: Final = -(1 << 63)
+INT64_MAX: Final = (1 << 63) - 1
+MASK16: Final = (1 << 16) - 1
+MASK32: Final = (1 << 32) - 1
+MASK64: Final = (1 << 64) - 1
 
 
 def wrap_i16(x: int) -> int:

@@ -27,7 +27,7 @@ Every handler-facing method returns its Cortex-M4 cycle cost (``_costs``).
 from __future__ import annotations
 
 import enum
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from firmware_model.firmware import _costs
 from firmware_model.firmware._config import Derived, OdometryConfig, derive
@@ -63,19 +63,19 @@ from firmware_model.firmware._qformat import (
 from firmware_model.firmware._trig import sin_cos_q62
 from protocol.catalogue import StatusFlag
 
-_H31 = 1 << 31
-_R24 = 1 << 23
-_GYRO_TIMEOUT = int(StatusFlag.GYRO_TIMEOUT)
-_ENC_X_FAULT = int(StatusFlag.ENC_X_FAULT)
-_ENC_Y_FAULT = int(StatusFlag.ENC_Y_FAULT)
-_POSE_SET = int(StatusFlag.POSE_SET)
-_GYRO_DELTA = _costs.GYRO_DELTA.cycles
-_R30 = 1 << 29
-_R38 = 1 << 37
-_R56 = 1 << 55
-_R62 = 1 << 61
-_R70 = 1 << 69
-_R83 = 1 << 82
+_H31: Final = 1 << 31
+_R24: Final = 1 << 23
+_GYRO_TIMEOUT: Final = int(StatusFlag.GYRO_TIMEOUT)
+_ENC_X_FAULT: Final = int(StatusFlag.ENC_X_FAULT)
+_ENC_Y_FAULT: Final = int(StatusFlag.ENC_Y_FAULT)
+_POSE_SET: Final = int(StatusFlag.POSE_SET)
+_GYRO_DELTA: Final = _costs.GYRO_DELTA.cycles
+_R30: Final = 1 << 29
+_R38: Final = 1 << 37
+_R56: Final = 1 << 55
+_R62: Final = 1 << 61
+_R70: Final = 1 << 69
+_R83: Final = 1 << 82
 
 
 def _mul64_checked(a: int, b: int) -> int:
@@ -88,18 +88,18 @@ def _mul64_checked(a: int, b: int) -> int:
 
 #: A count change above this in one step is a fault (ENC_*_FAULT), not motion: 32767 counts
 #: in one ΔT is beyond any EXTI rate and is the limit of the 16-bit timer unwrap.
-MAX_COUNTS_PER_STEP = 32767
+MAX_COUNTS_PER_STEP: Final = 32767
 #: Net counts on either axis during bias estimation that restart it (the robot moved).
-BIAS_MOTION_COUNTS = 8
+BIAS_MOTION_COUNTS: Final = 8
 #: The gyro sum pending for one step is kept below a quarter turn; deltas beyond are refused.
-MAX_PENDING_BA64 = 1 << 62
+MAX_PENDING_BA64: Final = 1 << 62
 #: Stall check (docs/firmware.md "Encoder faults"): a wheel that has moved at most this many
 #: counts (net) while the gyro's rotation about the robot centre should have rolled it by
 #: ``STALL_EXPECTED_COUNTS`` counts is stalled (ENC_X_FAULT / ENC_Y_FAULT while it lasts).
-STALL_COUNTS = 2
+STALL_COUNTS: Final = 2
 #: Steps turning slower than this (|omega|, urad/s) add nothing to the stall check: gyro
 #: noise and residual bias on a still robot never add up to a stall.
-STALL_MIN_OMEGA_URADPS = 50_000
+STALL_MIN_OMEGA_URADPS: Final = 50_000
 
 
 class BiasState(enum.IntEnum):
@@ -110,7 +110,7 @@ class BiasState(enum.IntEnum):
     ESTIMATED = 2  #: the start-up estimate is in use
 
 
-_ESTIMATING = BiasState.ESTIMATING  # (an enum class attribute costs a lookup per step)
+_ESTIMATING: Final = BiasState.ESTIMATING  # (an enum class attribute costs a lookup per step)
 
 
 class PoseRaw(NamedTuple):

@@ -36,6 +36,7 @@ enters the firmware; in C they are the literals that ``constants()`` returns.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.firmware._intmath import (
     INT32_MAX,
@@ -66,7 +67,7 @@ class QFormat:
     holds: str
 
 
-Q_FORMATS: tuple[QFormat, ...] = (
+Q_FORMATS: Final[tuple[QFormat, ...]] = (
     QFormat("BA64", "uint64_t", "2^-64", "turn", "heading; int64_t for signed angle deltas"),
     QFormat("BA32", "int32_t", "2^-32", "turn", "wire heading_rad, wire gyro_sum_rad"),
     QFormat("POS_Q24", "int64_t", "2^-24", "um", "position accumulators, reported point"),
@@ -83,7 +84,7 @@ Q_FORMATS: tuple[QFormat, ...] = (
 )
 
 #: Rounding rules, for the docs and the vector file.
-ROUNDING: dict[str, str] = {
+ROUNDING: Final[dict[str, str]] = {
     "products_and_shifts": "round half up: (x + 2^(s-1)) >> s, arithmetic shift",
     "float32_to_BA64": "round half away from zero (magnitude rounded half up, then signed)",
     "to_wire": "round half up; positions and rates saturate to int32, headings wrap",
@@ -118,20 +119,20 @@ def pi_scaled(bits: int) -> int:
     return shr_round(pi, guard)
 
 
-_PREC = 256
-_PI_HI = pi_scaled(_PREC)
+_PREC: Final = 256
+_PI_HI: Final = pi_scaled(_PREC)
 
 #: pi * 2^61 (fits int64): BA64 -> RAD_Q62 is ``mul64(ba, PI_Q61, 62)``.
-PI_Q61 = shr_round(_PI_HI, _PREC - 61)
+PI_Q61: Final = shr_round(_PI_HI, _PREC - 61)
 #: 2^64 / pi (Q1 of 2^63/pi, the BA64 per radian): float32 radians -> BA64.
-BA64_PER_RAD_Q1 = ((1 << (_PREC + 64 + 1)) // _PI_HI + 1) >> 1
+BA64_PER_RAD_Q1: Final = ((1 << (_PREC + 64 + 1)) // _PI_HI + 1) >> 1
 #: 2^63 / (pi * 1e6) * 2^20: URAD -> BA64 is ``mul64(urad, BA64_PER_URAD_Q20, 20)``.
-BA64_PER_URAD_Q20 = ((1 << (_PREC + 63 + 20 + 1)) // (_PI_HI * 10**6) + 1) >> 1
+BA64_PER_URAD_Q20: Final = ((1 << (_PREC + 63 + 20 + 1)) // (_PI_HI * 10**6) + 1) >> 1
 #: 2^63 / (pi * 1e15) * 2^50: (NRADPS * step_us) -> BA64 per step.
-BA64_PER_FRAD_Q50 = ((1 << (_PREC + 63 + 50 + 1)) // (_PI_HI * 10**15) + 1) >> 1
+BA64_PER_FRAD_Q50: Final = ((1 << (_PREC + 63 + 50 + 1)) // (_PI_HI * 10**15) + 1) >> 1
 
-ONE_Q62 = 1 << 62
-HALF_Q62 = 1 << 61
+ONE_Q62: Final = 1 << 62
+HALF_Q62: Final = 1 << 61
 
 
 def _inv_q62(n: int) -> int:
@@ -139,11 +140,11 @@ def _inv_q62(n: int) -> int:
 
 
 #: Taylor coefficients 1/n! in Q62 used by the trig and sinc polynomials.
-INV6_Q62 = _inv_q62(6)
-INV24_Q62 = _inv_q62(24)
-INV120_Q62 = _inv_q62(120)
-INV5040_Q62 = _inv_q62(5040)
-INV362880_Q62 = _inv_q62(362880)
+INV6_Q62: Final = _inv_q62(6)
+INV24_Q62: Final = _inv_q62(24)
+INV120_Q62: Final = _inv_q62(120)
+INV5040_Q62: Final = _inv_q62(5040)
+INV362880_Q62: Final = _inv_q62(362880)
 
 
 def constants() -> dict[str, int]:
@@ -168,7 +169,7 @@ def constants() -> dict[str, int]:
 # ---------------------------------------------------------------------------------------------
 
 #: A gyro delta angle per frame at or above 1/8 turn (pi/4 rad) is refused as out of range.
-MAX_FRAME_BA64 = 1 << 61
+MAX_FRAME_BA64: Final = 1 << 61
 
 
 def f32_to_ba64(word: int) -> int | None:

@@ -16,7 +16,7 @@ Each call returns its cycle cost (:data:`firmware_model.firmware._devcosts.HOST_
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from firmware_model.firmware._devcosts import HOST_RX
 from firmware_model.firmware._wire import (
@@ -29,14 +29,14 @@ from firmware_model.firmware._wire import (
 )
 from protocol.catalogue import MAX_PAYLOAD
 
-MAX_FRAME = 10 + MAX_PAYLOAD
-_HUNT = int(HOST_RX.hunt)
-_COLLECT = int(HOST_RX.collect)
-_CRC_BYTE = int(HOST_RX.crc_byte)
-_COMPLETE = int(HOST_RX.complete)
-_REFUSED = int(HOST_RX.refused)
+MAX_FRAME: Final = 10 + MAX_PAYLOAD
+_HUNT: Final = int(HOST_RX.hunt)
+_COLLECT: Final = int(HOST_RX.collect)
+_CRC_BYTE: Final = int(HOST_RX.crc_byte)
+_COMPLETE: Final = int(HOST_RX.complete)
+_REFUSED: Final = int(HOST_RX.refused)
 #: CRC register after the two sync bytes.
-_CRC_SYNC = crc32_hdlc(bytes((SYNC0, SYNC1)))
+_CRC_SYNC: Final = crc32_hdlc(bytes((SYNC0, SYNC1)))
 
 
 class RawFrame(NamedTuple):

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.firmware._devcosts import FLASH
 from firmware_model.firmware._errors import FirmwareError
 from firmware_model.firmware._flashcfg import SLOT_SIZE, Loaded, decode_slot, load, plan_save
 from firmware_model.mcu import KEY1, KEY2, SR_EOP, SR_PGAERR, SR_PGSERR, SR_WRPERR, Mcu
 
-_ERRORS = SR_WRPERR | SR_PGAERR | SR_PGSERR
+_ERRORS: Final = SR_WRPERR | SR_PGAERR | SR_PGSERR
 
 #: Called when a save ends: (verified, save counter or 0).
 SaveDone = Callable[[bool, int], None]

@@ -18,6 +18,8 @@ Cost: 7 ``mul64`` + 2 ``mac64`` + table/quadrant bookkeeping (see ``_costs.SIN_C
 
 from __future__ import annotations
 
+from typing import Final
+
 from firmware_model.firmware._intmath import MASK64, mac64, mul64, shr_round
 from firmware_model.firmware._qformat import (
     _PI_HI,
@@ -30,8 +32,8 @@ from firmware_model.firmware._qformat import (
     PI_Q61,
 )
 
-TABLE_BITS = 10  #: 2^10 table points per turn
-QUARTER = 256  #: table points per quarter turn
+TABLE_BITS: Final = 10  #: 2^10 table points per turn
+QUARTER: Final = 256  #: table points per quarter turn
 
 
 def _sin_big(num: int, den: int, prec: int) -> int:
@@ -51,7 +53,7 @@ def _sin_big(num: int, den: int, prec: int) -> int:
 
 
 #: sin(j * pi / 512) in Q62, j = 0..256 (a const int64_t[257] in C, 2056 bytes).
-SIN_TABLE_Q62: tuple[int, ...] = tuple(_sin_big(j, 512, 62) for j in range(QUARTER + 1))
+SIN_TABLE_Q62: Final[tuple[int, ...]] = tuple(_sin_big(j, 512, 62) for j in range(QUARTER + 1))
 
 
 def _table_point(angle: int) -> tuple[int, int, int]:
@@ -95,7 +97,7 @@ def sin_cos_q62(angle: int) -> tuple[int, int]:
     return (s0 * cx + c0 * sx + r) >> 62, (c0 * cx - s0 * sx + r) >> 62
 
 
-_ROUND62 = 1 << 61
+_ROUND62: Final = 1 << 61
 
 
 def sin_cos_q62_reference(angle: int) -> tuple[int, int]:

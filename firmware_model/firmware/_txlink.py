@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.firmware._board import (
     CAN_QUEUE_FRAMES,
@@ -46,8 +47,8 @@ from firmware_model.mcu import (
     Mcu,
 )
 
-_RQCP_ALL = TSR_RQCP[0] | TSR_RQCP[1] | TSR_RQCP[2]
-_TME_ALL = TSR_TME[0] | TSR_TME[1] | TSR_TME[2]
+_RQCP_ALL: Final = TSR_RQCP[0] | TSR_RQCP[1] | TSR_RQCP[2]
+_TME_ALL: Final = TSR_TME[0] | TSR_TME[1] | TSR_TME[2]
 
 
 @dataclass

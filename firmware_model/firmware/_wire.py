@@ -17,19 +17,20 @@ from __future__ import annotations
 
 import struct
 import zlib
+from typing import Final
 
 from protocol.can import CAN_BY_NAME, CanMessage
 from protocol.catalogue import BY_NAME, PROTOCOL_MAJOR, Message
 from protocol.framing import encode_raw_payload
 
-POLY_REFLECTED = 0xEDB88320
-CRC_INIT = 0xFFFFFFFF
-CRC_XOROUT = 0xFFFFFFFF
-SYNC0 = 0xA5
-SYNC1 = 0x5A
-VERSION = PROTOCOL_MAJOR
-HEADER_BYTES = 6
-CRC_BYTES = 4
+POLY_REFLECTED: Final = 0xEDB88320
+CRC_INIT: Final = 0xFFFFFFFF
+CRC_XOROUT: Final = 0xFFFFFFFF
+SYNC0: Final = 0xA5
+SYNC1: Final = 0x5A
+VERSION: Final = PROTOCOL_MAJOR
+HEADER_BYTES: Final = 6
+CRC_BYTES: Final = 4
 
 
 def _build_table() -> tuple[int, ...]:
@@ -43,7 +44,7 @@ def _build_table() -> tuple[int, ...]:
 
 
 #: LSB-first table: ``crc = HDLC_TABLE[(crc ^ byte) & 0xFF] ^ (crc >> 8)`` (a const uint32_t[256]).
-HDLC_TABLE: tuple[int, ...] = _build_table()
+HDLC_TABLE: Final[tuple[int, ...]] = _build_table()
 
 
 def crc32_hdlc(data: bytes | bytearray, crc: int = CRC_INIT) -> int:
@@ -56,16 +57,16 @@ def crc32_hdlc(data: bytes | bytearray, crc: int = CRC_INIT) -> int:
 
 # ---- serial messages -----------------------------------------------------------------------
 
-POSE = BY_NAME["pose"]
-VELOCITY = BY_NAME["velocity"]
-RAW = BY_NAME["raw"]
-ACK = BY_NAME["ack"]
-NACK = BY_NAME["nack"]
-PONG = BY_NAME["pong"]
-INFO = BY_NAME["info"]
-CONFIG_VALUE = BY_NAME["config_value"]
+POSE: Final = BY_NAME["pose"]
+VELOCITY: Final = BY_NAME["velocity"]
+RAW: Final = BY_NAME["raw"]
+ACK: Final = BY_NAME["ack"]
+NACK: Final = BY_NAME["nack"]
+PONG: Final = BY_NAME["pong"]
+INFO: Final = BY_NAME["info"]
+CONFIG_VALUE: Final = BY_NAME["config_value"]
 
-_CRC_PACK = struct.Struct("<I").pack
+_CRC_PACK: Final = struct.Struct("<I").pack
 
 
 def _frame_struct(msg: Message) -> struct.Struct:
@@ -74,9 +75,9 @@ def _frame_struct(msg: Message) -> struct.Struct:
     return struct.Struct("<6B" + msg.struct.format.lstrip("<"))
 
 
-_POSE_FRAME = _frame_struct(POSE).pack
-_VELOCITY_FRAME = _frame_struct(VELOCITY).pack
-_RAW_FRAME = _frame_struct(RAW).pack
+_POSE_FRAME: Final = _frame_struct(POSE).pack
+_VELOCITY_FRAME: Final = _frame_struct(VELOCITY).pack
+_RAW_FRAME: Final = _frame_struct(RAW).pack
 _POSE_LEN, _VELOCITY_LEN, _RAW_LEN = POSE.struct.size, VELOCITY.struct.size, RAW.struct.size
 _POSE_TYPE, _VELOCITY_TYPE, _RAW_TYPE = POSE.type_id, VELOCITY.type_id, RAW.type_id
 
@@ -127,25 +128,25 @@ def _packer(msg: CanMessage) -> struct.Struct | None:
     return struct.Struct("<" + "".join(codes[f.kind] for f in msg.fields))
 
 
-_CAN_OFFSET = {m.name: m.offset for m in CAN_BY_NAME.values()}
-_POSE_A = _packer(CAN_BY_NAME["pose_a"])
-_POSE_C = _packer(CAN_BY_NAME["pose_c"])
-_VEL = _packer(CAN_BY_NAME["velocity"])
-_GYRO = _packer(CAN_BY_NAME["raw_gyro"])
-_SYNC = _packer(CAN_BY_NAME["pose_sync"])
-_COUNTS = _packer(CAN_BY_NAME["raw_counts"])
+_CAN_OFFSET: Final = {m.name: m.offset for m in CAN_BY_NAME.values()}
+_POSE_A: Final = _packer(CAN_BY_NAME["pose_a"])
+_POSE_C: Final = _packer(CAN_BY_NAME["pose_c"])
+_VEL: Final = _packer(CAN_BY_NAME["velocity"])
+_GYRO: Final = _packer(CAN_BY_NAME["raw_gyro"])
+_SYNC: Final = _packer(CAN_BY_NAME["pose_sync"])
+_COUNTS: Final = _packer(CAN_BY_NAME["raw_counts"])
 assert _POSE_A and _POSE_C and _VEL and _GYRO and _SYNC and _COUNTS  # no 24-bit field in these
 
-OFF_POSE_A = _CAN_OFFSET["pose_a"]
-OFF_POSE_B = _CAN_OFFSET["pose_b"]
-OFF_POSE_C = _CAN_OFFSET["pose_c"]
-OFF_VELOCITY = _CAN_OFFSET["velocity"]
-OFF_RAW_ENC = _CAN_OFFSET["raw_enc"]
-OFF_RAW_GYRO = _CAN_OFFSET["raw_gyro"]
-OFF_POSE_SYNC = _CAN_OFFSET["pose_sync"]
-OFF_RAW_COUNTS = _CAN_OFFSET["raw_counts"]
-OFF_TUNNEL_TO_HOST = _CAN_OFFSET["tunnel_to_host"]
-OFF_TUNNEL_TO_DEVICE = _CAN_OFFSET["tunnel_to_device"]
+OFF_POSE_A: Final = _CAN_OFFSET["pose_a"]
+OFF_POSE_B: Final = _CAN_OFFSET["pose_b"]
+OFF_POSE_C: Final = _CAN_OFFSET["pose_c"]
+OFF_VELOCITY: Final = _CAN_OFFSET["velocity"]
+OFF_RAW_ENC: Final = _CAN_OFFSET["raw_enc"]
+OFF_RAW_GYRO: Final = _CAN_OFFSET["raw_gyro"]
+OFF_POSE_SYNC: Final = _CAN_OFFSET["pose_sync"]
+OFF_RAW_COUNTS: Final = _CAN_OFFSET["raw_counts"]
+OFF_TUNNEL_TO_HOST: Final = _CAN_OFFSET["tunnel_to_host"]
+OFF_TUNNEL_TO_DEVICE: Final = _CAN_OFFSET["tunnel_to_device"]
 
 
 def _i24(value: int) -> bytes:
@@ -169,8 +170,8 @@ def can_pose_sync(pose_seq: int, t_us: int) -> bytes:
 
 
 #: A value in um/s (urad/s) outside these is clamped by :func:`mm_from_um` (VALUE_CLAMPED).
-MM_CLAMP_LO_UM = -32_768_500
-MM_CLAMP_HI_UM = 32_767_500
+MM_CLAMP_LO_UM: Final = -32_768_500
+MM_CLAMP_HI_UM: Final = 32_767_500
 
 
 def mm_from_um(value: int) -> int:
