@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any, Final, NamedTuple
+from typing import Any, Final, NamedTuple, cast
 
 from protocol.catalogue import PARAMS_BY_NAME
 from protocol.errors import FrameError
@@ -266,10 +266,11 @@ def encode_can(
     extra = [k for k in fields if k not in msg.field_names]
     if missing or extra:
         raise ValueError(f"{name}: fields {list(msg.field_names)} expected; got {sorted(fields)}")
+    values: Mapping[str, object] = fields  # to_raw checks each value's type (not a TypeError)
     if scaled:
-        raw = [f.to_raw(fields[f.name], name) for f in msg.fields]
+        raw = [f.to_raw(values[f.name], name) for f in msg.fields]
     else:
-        raw = [f.check_raw(int(fields[f.name]), name) for f in msg.fields]
+        raw = [f.check_raw(int(cast(Number, values[f.name])), name) for f in msg.fields]
     return msg.can_id(base), _pack(msg, raw)
 
 

@@ -113,7 +113,8 @@ class Field:
         """Convert a value (SI when scaled) to its raw integer, refusing what does not fit.
 
         Args:
-            value: the value; an int for unscaled fields, any finite real for scaled ones.
+            value: the value; an int for unscaled fields, any finite real for scaled ones
+                (anything else is refused here, so the type is checked at run time).
             where: prefix for error messages (the message name).
 
         Raises:

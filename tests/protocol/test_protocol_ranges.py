@@ -35,6 +35,12 @@ def test_non_numbers_are_refused(bad):
         encode("set_pose", {"x_m": 0.0, "y_m": bad, "heading_rad": 0.0})
 
 
+@pytest.mark.parametrize("bad", [math.nan, "1.0", None])
+def test_can_non_numbers_are_refused(bad):
+    with pytest.raises(FieldRangeError, match=r"velocity\.vy_mps"):
+        encode_can("velocity", {"seq": 0, "vx_mps": 0, "vy_mps": bad, "omega_radps": 0})
+
+
 def test_unscaled_field_refuses_fractions():
     with pytest.raises(FieldRangeError, match=r"reset\.kind: expected an integer, got 1\.5"):
         encode("reset", {"kind": 1.5})
