@@ -65,7 +65,13 @@ def sat_i32(x: int) -> int:
 
 
 def shr_round(x: int, s: int) -> int:
-    """``x / 2^s`` rounded half up (``s >= 1``): ``(x + 2^(s-1)) >> s``."""
+    """``x / 2^s`` rounded half up (``s >= 1``): ``(x + 2^(s-1)) >> s``.
+
+    The same value as ``((x >> (s - 1)) + 1) >> 1`` for every integer ``x``: with ``x = q
+    2^(s-1) + r``, ``0 <= r < 2^(s-1)``, both are ``floor((q + 1) / 2)`` (``r / 2^s < 1/2``
+    never carries). The written-out fast paths (``FixedOdometry.step``, ``sin_cos_q62``) use
+    that form, whose + 1 acts on the shifted value rather than on a 128-bit product.
+    """
     return (x + (1 << (s - 1))) >> s
 
 

@@ -70,18 +70,12 @@ _ENC_X_FAULT: Final = int(StatusFlag.ENC_X_FAULT)
 _ENC_Y_FAULT: Final = int(StatusFlag.ENC_Y_FAULT)
 _POSE_SET: Final = int(StatusFlag.POSE_SET)
 _GYRO_DELTA: Final = _costs.GYRO_DELTA.cycles
-_R30: Final = 1 << 29
-_R38: Final = 1 << 37
-_R56: Final = 1 << 55
-_R62: Final = 1 << 61
-_R70: Final = 1 << 69
-_R83: Final = 1 << 82
 
 
 def _mul64_checked(a: int, b: int) -> int:
     """``mul64(a, b, 62)`` written out (the helper raises when the result leaves int64)."""
-    r = (a * b + _R62) >> 62
-    if not INT64_MIN <= r <= INT64_MAX:
+    r = ((a * b >> 61) + 1) >> 1
+    if not -1 <= r >> 63 <= 0:
         mul64(a, b, 62)
     return r
 
@@ -385,6 +379,13 @@ class FixedOdometry:
         helper, which raises its own error), bit for bit; tests compare the two. The C port
         follows :meth:`step_reference`.
 
+        Two forms here are chosen for the compiled build, where a product of two int64 is a
+        heap-allocated bignum and a value below 2^62 a machine word: the round half up
+        ``(p + 2^(s-1)) >> s`` is written ``((p >> (s - 1)) + 1) >> 1`` (the same value:
+        ``_intmath.shr_round``; the + 1 acts on the shifted word, not on the bignum), and the
+        int64 check ``INT64_MIN <= v <= INT64_MAX`` is written ``-1 <= v >> 63 <= 0`` (the
+        same test; no bignum comparison for a value that fits a word).
+
         Returns:
             The cycles this step took (its path: method, reported point, set_pose, bias).
         """
@@ -393,42 +394,41 @@ class FixedOdometry:
         if self._bias_state is _ESTIMATING:
             return cycles + self._bias_step_update(g, nx, ny)
 
-        lo, hi = INT64_MIN, INT64_MAX
         a = d.gyro_scale_q30
         b = g - self._bias_step
-        phi = (a * b + _R30) >> 30  # BA64 delta
-        if not (INT32_MIN <= a <= INT32_MAX and lo <= phi <= hi):
+        phi = ((a * b >> 29) + 1) >> 1  # BA64 delta
+        if not (INT32_MIN <= a <= INT32_MAX and -1 <= phi >> 63 <= 0):
             mul32x64(a, b, 30)
-        phi_rad = (phi * PI_Q61 + _R62) >> 62  # RAD_Q62
-        if not lo <= phi_rad <= hi:
+        phi_rad = ((phi * PI_Q61 >> 61) + 1) >> 1  # RAD_Q62
+        if not -1 <= phi_rad >> 63 <= 0:
             mul64(phi, PI_Q61, 62)
         sh = d.wheel_x_shift
         m = d.wheel_x_mant
-        dx = (nx * m + (1 << (sh - 1))) >> sh  # STEP_Q32
-        if not (INT32_MIN <= nx <= INT32_MAX and lo <= dx <= hi):
+        dx = ((nx * m >> (sh - 1)) + 1) >> 1  # STEP_Q32
+        if not (INT32_MIN <= nx <= INT32_MAX and -1 <= dx >> 63 <= 0):
             mul32x64(nx, m, sh)
         sh = d.wheel_y_shift
         m = d.wheel_y_mant
-        dy = (ny * m + (1 << (sh - 1))) >> sh
-        if not (INT32_MIN <= ny <= INT32_MAX and lo <= dy <= hi):
+        dy = ((ny * m >> (sh - 1)) + 1) >> 1
+        if not (INT32_MIN <= ny <= INT32_MAX and -1 <= dy >> 63 <= 0):
             mul32x64(ny, m, sh)
         a = d.lever_x_um
-        t = (a * phi_rad + _R30) >> 30
-        if not (INT32_MIN <= a <= INT32_MAX and lo <= t <= hi):
+        t = ((a * phi_rad >> 29) + 1) >> 1
+        if not (INT32_MIN <= a <= INT32_MAX and -1 <= t >> 63 <= 0):
             mul32x64(a, phi_rad, 30)
         p = dx + t
         a = d.lever_y_um
-        t = (a * phi_rad + _R30) >> 30
-        if not (INT32_MIN <= a <= INT32_MAX and lo <= t <= hi):
+        t = ((a * phi_rad >> 29) + 1) >> 1
+        if not (INT32_MIN <= a <= INT32_MAX and -1 <= t >> 63 <= 0):
             mul32x64(a, phi_rad, 30)
         q = dy - t
         b, c = d.inv_xp_q62, d.inv_xq_q62
-        sx = (p * b + q * c + _R62) >> 62
-        if not lo <= sx <= hi:
+        sx = (((p * b + q * c) >> 61) + 1) >> 1
+        if not -1 <= sx >> 63 <= 0:
             mac64(p, b, q, c, 62)
         b, c = d.inv_yq_q62, d.inv_yp_q62
-        sy = (q * b + p * c + _R62) >> 62
-        if not lo <= sy <= hi:
+        sy = (((q * b + p * c) >> 61) + 1) >> 1
+        if not -1 <= sy >> 63 <= 0:
             mac64(q, b, p, c, 62)
         th0 = self._th
         method = d.method
@@ -445,15 +445,15 @@ class FixedOdometry:
                 f = ONE_Q62 - _mul64_checked(h2, f)
                 sx = _mul64_checked(sx, f)
                 sy = _mul64_checked(sy, f)
-        u = (sx * cs - sy * sn + _R70) >> 70  # STEP_Q32 * Q62 >> 70 -> POS_Q24
-        if not lo <= u <= hi:
+        u = (((sx * cs - sy * sn) >> 69) + 1) >> 1  # STEP_Q32 * Q62 >> 70 -> POS_Q24
+        if not -1 <= u >> 63 <= 0:
             mac64(sx, cs, -sy, sn, 70)
-        v = (sx * sn + sy * cs + _R70) >> 70
-        if not lo <= v <= hi:
+        v = (((sx * sn + sy * cs) >> 69) + 1) >> 1
+        if not -1 <= v >> 63 <= 0:
             mac64(sx, sn, sy, cs, 70)
         xr = self._xr + u
         yr = self._yr + v
-        if not (lo <= xr <= hi and lo <= yr <= hi):
+        if not (-1 <= xr >> 63 <= 0 and -1 <= yr >> 63 <= 0):
             raise FixedPointOverflowError("odometer position left the int64 range")
         self._xr, self._yr = xr, yr
         th1 = (th0 + phi) & MASK64
@@ -464,36 +464,36 @@ class FixedOdometry:
             a, c = d.centre_x_um, d.centre_y_um
             if not (INT32_MIN <= a <= INT32_MAX and INT32_MIN <= -c <= INT32_MAX):
                 mac32x64(a, cs, -c, sn, 38)
-            u = (a * cs - c * sn + _R38) >> 38
-            if not lo <= u <= hi:
+            u = (((a * cs - c * sn) >> 37) + 1) >> 1
+            if not -1 <= u >> 63 <= 0:
                 mac32x64(a, cs, -c, sn, 38)
             if not INT32_MIN <= c <= INT32_MAX:
                 mac32x64(a, sn, c, cs, 38)
-            v = (a * sn + c * cs + _R38) >> 38
-            if not lo <= v <= hi:
+            v = (((a * sn + c * cs) >> 37) + 1) >> 1
+            if not -1 <= v >> 63 <= 0:
                 mac32x64(a, sn, c, cs, 38)
             px = xr + u
             py = yr + v
-            if not (lo <= px <= hi and lo <= py <= hi):
+            if not (-1 <= px >> 63 <= 0 and -1 <= py >> 63 <= 0):
                 raise FixedPointOverflowError("reported point left the int64 range")
         else:
             px, py = xr, yr
         inv = d.inv_step_q32
         ex = px - self._px
-        if not lo <= ex <= hi:
+        if not -1 <= ex >> 63 <= 0:
             check_i64(ex)
-        vx = (ex * inv + _R56) >> 56
-        if not lo <= vx <= hi:
+        vx = ((ex * inv >> 55) + 1) >> 1
+        if not -1 <= vx >> 63 <= 0:
             mul64(ex, inv, 56)
         ey = py - self._py
-        if not lo <= ey <= hi:
+        if not -1 <= ey >> 63 <= 0:
             check_i64(ey)
-        vy = (ey * inv + _R56) >> 56
-        if not lo <= vy <= hi:
+        vy = ((ey * inv >> 55) + 1) >> 1
+        if not -1 <= vy >> 63 <= 0:
             mul64(ey, inv, 56)
         om = d.omega_q20
-        w = (phi * om + _R83) >> 83
-        if not lo <= w <= hi:
+        w = ((phi * om >> 82) + 1) >> 1
+        if not -1 <= w >> 63 <= 0:
             mul64(phi, om, 83)
         self._vel = (
             INT32_MAX if vx > INT32_MAX else INT32_MIN if vx < INT32_MIN else vx,
@@ -596,7 +596,7 @@ class FixedOdometry:
             return
         moved[i] = m
         if turning:
-            e = (lever_um * phi_rad + _R30) >> 30
+            e = ((lever_um * phi_rad >> 29) + 1) >> 1
             t = travel[i] + (e if e >= 0 else -e)
             if t >= travel_max_q32:
                 t = travel_max_q32

@@ -59,13 +59,18 @@ SIN_TABLE_Q62: Final[tuple[int, ...]] = tuple(_sin_big(j, 512, 62) for j in rang
 def _table_point(angle: int) -> tuple[int, int, int]:
     """The nearest of the 1024 table angles to a BA64 angle, and the rest.
 
+    ``c = angle + 2^53`` splits into the table index ``i = (c >> 54) mod 1024`` and the rest
+    ``b = (c mod 2^54) - 2^53``: the signed ``angle - i * 2^54`` reduced modulo 2^64 (the
+    reference form, ``((a - (i << 54) + 2^63) & MASK64) - 2^63`` with ``a = angle & MASK64``,
+    gives the same value; the tests compare them), for any int ``angle``.
+
     Returns:
-        ``(b, s0, c0)``: the signed rest ``angle - i * 2^54`` in BA64 (``|b| <= 2^53``), and
-        sin and cos of table angle ``i`` (``i * pi / 512``) in Q62.
+        ``(b, s0, c0)``: the signed rest in BA64 (``-2^53 <= b < 2^53``), and sin and cos of
+        table angle ``i`` (``i * pi / 512``) in Q62.
     """
-    a = angle & MASK64
-    i = ((a + (1 << 53)) >> 54) & 1023
-    b = ((a - (i << 54) + (1 << 63)) & MASK64) - (1 << 63)
+    c = angle + (1 << 53)
+    i = (c >> 54) & 1023
+    b = (c & ((1 << 54) - 1)) - (1 << 53)
     j = i & 255
     table = SIN_TABLE_Q62
     quadrant = i >> 8
@@ -78,31 +83,41 @@ def _table_point(angle: int) -> tuple[int, int, int]:
     return b, -table[QUARTER - j], table[j]
 
 
+def _table_point_reference(angle: int) -> tuple[int, int, int]:
+    """:func:`_table_point` as the C port computes the index and rest (uint64 arithmetic)."""
+    a = angle & MASK64
+    i = ((a + (1 << 53)) >> 54) & 1023
+    b = ((a - (i << 54) + (1 << 63)) & MASK64) - (1 << 63)
+    _, s0, c0 = _table_point(angle)
+    return b, s0, c0
+
+
 def sin_cos_q62(angle: int) -> tuple[int, int]:
     """(sin, cos) of a BA64 angle in Q62 (value * 2^62); any int, taken modulo 2^64.
 
     The products are the ``mul64``/``mac64`` of :func:`sin_cos_q62_reference` written out
-    (same roundings, bit for bit; tests compare the two). None can leave int64: ``|b| <=
-    2^53`` gives ``|x| < 2^54``, ``x^2 < 2^46``, and the final sums are below ``2^63``.
+    (same roundings, bit for bit; tests compare the two), each round half up as
+    ``((p >> 61) + 1) >> 1`` (the value of ``(p + 2^61) >> 62``: ``_intmath.shr_round``).
+    None can leave int64: ``|b| <= 2^53`` gives ``|x| < 2^54``, ``x^2 < 2^46``, and the
+    final sums are below ``2^63``.
 
     Returns:
         ``(sin, cos)``, each within 3e-18 of the exact value (|result| <= 2^62 + 16).
     """
     b, s0, c0 = _table_point(angle)
-    r = _ROUND62
-    x = (b * PI_Q61 + r) >> 62  # radians, Q62
-    x2 = (x * x + r) >> 62
-    sx = x - ((x * ((x2 * (INV6_Q62 - ((x2 * INV120_Q62 + r) >> 62)) + r) >> 62) + r) >> 62)
-    cx = ONE_Q62 - ((x2 * (HALF_Q62 - ((x2 * INV24_Q62 + r) >> 62)) + r) >> 62)
-    return (s0 * cx + c0 * sx + r) >> 62, (c0 * cx - s0 * sx + r) >> 62
-
-
-_ROUND62: Final = 1 << 61
+    x = ((b * PI_Q61 >> 61) + 1) >> 1  # radians, Q62
+    x2 = ((x * x >> 61) + 1) >> 1
+    t = ((x2 * INV120_Q62 >> 61) + 1) >> 1
+    t = ((x2 * (INV6_Q62 - t) >> 61) + 1) >> 1
+    sx = x - (((x * t >> 61) + 1) >> 1)  # x - x^3/6 + x^5/120
+    t = ((x2 * INV24_Q62 >> 61) + 1) >> 1
+    cx = ONE_Q62 - (((x2 * (HALF_Q62 - t) >> 61) + 1) >> 1)  # 1 - x^2/2 + x^4/24
+    return (((s0 * cx + c0 * sx) >> 61) + 1) >> 1, (((c0 * cx - s0 * sx) >> 61) + 1) >> 1
 
 
 def sin_cos_q62_reference(angle: int) -> tuple[int, int]:
     """:func:`sin_cos_q62` with the integer helpers (the form the C port follows)."""
-    b, s0, c0 = _table_point(angle)
+    b, s0, c0 = _table_point_reference(angle)
     x = mul64(b, PI_Q61, 62)  # radians, Q62
     x2 = mul64(x, x, 62)
     sx = x - mul64(x, mul64(x2, INV6_Q62 - mul64(x2, INV120_Q62, 62), 62), 62)

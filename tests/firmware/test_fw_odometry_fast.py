@@ -13,7 +13,12 @@ from firmware_model.firmware import (
     FixedPointOverflowError,
     OdometryConfig,
 )
-from firmware_model.firmware._trig import sin_cos_q62, sin_cos_q62_reference
+from firmware_model.firmware._trig import (
+    _table_point,
+    _table_point_reference,
+    sin_cos_q62,
+    sin_cos_q62_reference,
+)
 from protocol.catalogue import PARAMS_BY_NAME
 
 
@@ -106,3 +111,13 @@ def test_sin_cos_at_every_table_point_and_half_way() -> None:
     for i in range(1024):
         for a in ((i << 54) - 1, i << 54, (i << 54) + (1 << 53), (i << 54) + (1 << 53) - 1):
             assert sin_cos_q62(a) == sin_cos_q62_reference(a)
+            for turns in (-2, -1, 0, 1):  # any int angle, taken modulo 2^64
+                assert _table_point(a + (turns << 64)) == _table_point_reference(a)
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.integers(-(1 << 70), 1 << 70))
+def test_table_point_equals_the_reference_form(angle: int) -> None:
+    b, _, _ = _table_point(angle)
+    assert -(1 << 53) <= b < 1 << 53
+    assert _table_point(angle) == _table_point_reference(angle)
