@@ -62,6 +62,13 @@ _GYRO_DMA: Final = int(GYRO.dma)
 #: Up to this many invocations a plain loop is faster than numpy (measured).
 _SMALL_BATCH: Final = 160
 
+#: One axis's speculated runs (:meth:`ExtiEncoders.speculate`): memoryviews of int64 arrays
+#: (an element read is a plain int, where a numpy scalar read costs a method call and a
+#: conversion) of its AB state before the first and after each of its runs, the running sum
+#: of its count steps (0 first), the running illegal and still counts when there are any;
+#: then the decoder's count, illegal and still counters at the plan's start.
+_AxisSpec = tuple[memoryview, memoryview, tuple[memoryview, memoryview] | None, int, int, int]
+
 
 def ab_of(idr: int, axis: int) -> int:
     """The AB state ``A << 1 | B`` of ``axis`` (0 = X on pins 0/1, 1 = Y on pins 2/3)."""
@@ -80,7 +87,8 @@ class ExtiEncoders:
         self._mcu = mcu
         idr = mcu.gpio.idr
         self._decs = (QuadratureDecoder(ab_of(idr, 0)), QuadratureDecoder(ab_of(idr, 1)))
-        self._spec: list[tuple[Any, ...]] = []
+        self._spec: list[_AxisSpec] = []
+        self._y_before = memoryview(bytes(8)).cast("q")  # Y runs among the first k (k = 0..n)
         self._at = 0
         self._last: tuple[int, ...] = ()
         self._pending: int | None = None  # runs of the speculation advanced to, not yet set
@@ -170,7 +178,9 @@ class ExtiEncoders:
         n = irqs.size
         costs = np.full(n, _LEGAL, np.int64)
         is_y = irqs >= Irq.EXTI2
-        spec = []
+        y_before = np.zeros(n + 1, np.int64)
+        np.cumsum(is_y, out=y_before[1:])
+        spec: list[_AxisSpec] = []
         for a, dec in enumerate(self.decoders):
             idx = np.flatnonzero(is_y if a else ~is_y)  # this axis's runs, in order
             key = np.empty(idx.size + 1, np.int64)
@@ -188,10 +198,20 @@ class ExtiEncoders:
                 np.cumsum(bad, out=n_bad[1:])
                 n_still = np.zeros(idx.size + 1, np.int64)
                 np.cumsum(still, out=n_still[1:])
-                odd = (n_bad, n_still)
+                odd = (n_bad.data, n_still.data)
                 costs[idx[bad]] = _ILLEGAL
-            spec.append((idx, key, move, odd, dec.count, dec.illegal, dec.still))
+            spec.append(
+                (
+                    key.data,
+                    move.data,
+                    odd,
+                    dec.count,
+                    dec.illegal,
+                    dec.still,
+                )
+            )
         self._spec = spec
+        self._y_before = y_before.data
         self._at = 0
         self._last = self._fields()
         return costs
@@ -199,12 +219,16 @@ class ExtiEncoders:
     def _prefix(self, runs: int) -> tuple[int, ...]:
         """Both decoders' fields after the first ``runs`` speculated runs."""
         out: list[int] = []
-        for idx, key, move, odd, c0, i0, s0 in self._spec:
-            j = int(idx.searchsorted(runs))  # runs of this axis among the first ``runs``
+        y_before = self._y_before
+        last = len(y_before) - 1
+        k = runs if runs < last else last
+        y = y_before[k]
+        for a, (key, move, odd, c0, i0, s0) in enumerate(self._spec):
+            j = y if a else k - y  # runs of this axis among the first ``runs``
             ill, still = i0, s0
             if odd is not None:
-                ill, still = i0 + int(odd[0][j]), s0 + int(odd[1][j])
-            out += (int(key[j]), wrap_i32(c0 + int(move[j])), ill, still)
+                ill, still = i0 + odd[0][j], s0 + odd[1][j]
+            out += (key[j], wrap_i32(c0 + move[j]), ill, still)
         return tuple(out)
 
     def advance(self, runs: int) -> None:
