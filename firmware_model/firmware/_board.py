@@ -29,7 +29,10 @@ FW_VERSION: Final = (1, 0, 0)
 DEFAULT_DEVICE_ID: Final = 0x4F505753  # "OPWS"
 
 #: GPIO pins (= EXTI lines) of the encoder channels, in world line order.
-PIN_X_A, PIN_X_B, PIN_Y_A, PIN_Y_B = 0, 1, 2, 3
+PIN_X_A: Final = 0
+PIN_X_B: Final = 1
+PIN_Y_A: Final = 2
+PIN_Y_B: Final = 3
 ENCODER_LINES: Final = 0b1111
 
 #: NVIC priorities (0 = highest). Why this order: an encoder edge is lost if its pending bit

@@ -537,7 +537,9 @@ class Firmware:
         if content & (_VELOCITY | _RAW):
             data, frames, cycles = self._serial_group(content, fseq, pose)
         else:
-            data, frames, cycles = pose_frame(fseq, *pose), 1, _POSE_FRAME_COST
+            seq, t32, status, x_um, y_um, heading = pose  # (a direct call, not through *)
+            data = pose_frame(fseq, seq, t32, status, x_um, y_um, heading)
+            frames, cycles = 1, _POSE_FRAME_COST
         tx = self.serial_tx
         if not tx.put(data, reply=False):
             return cycles, False
@@ -581,7 +583,9 @@ class Firmware:
                 )
             )
             cycles += _FRAME_COST[RAW.type_id]
-        return pose_frame(fseq, *pose) + b"".join(parts), 1 + len(parts), cycles
+        seq, t32, status, x_um, y_um, heading = pose
+        data = pose_frame(fseq, seq, t32, status, x_um, y_um, heading) + b"".join(parts)
+        return data, 1 + len(parts), cycles
 
     def _stream_can(self, pose: tuple[int, int, int, int, int, int]) -> tuple[int, bool]:
         """The group's CAN frames into the transmit queue, the mailboxes loaded at the end of

@@ -49,7 +49,9 @@ CRC_SPAN: Final = 32
 _CRC_AFTER_HEADER: Final = crc32_mpeg2(HEADER, INIT)
 #: A whole frame's fields: header, the six float32 words, status, sequence, temperature, CRC.
 _FIELDS: Final = struct.Struct(">4s6IBBhI")
-_F_STATUS, _F_SEQ, _F_CRC = 7, 8, 10
+_F_STATUS: Final = 7
+_F_SEQ: Final = 8
+_F_CRC: Final = 10
 #: The exponent bits of a float32 word: all ones is NaN or Inf.
 _EXP_ONES: Final = 0x7F800000
 _FRAME_CHECK: Final = _costs.FRAME_CHECK.cycles

@@ -662,7 +662,8 @@ class FixedOdometry:
 
     def velocity_raw(self) -> VelocityRaw:
         """The reported point's velocity over the last step, field frame, raw fields."""
-        return VelocityRaw(*self._vel)
+        vx, vy, omega = self._vel
+        return VelocityRaw(vx, vy, omega)
 
     def raw_totals(self) -> RawTotals:
         """Counters (direction applied) and the raw gyro sum, as the ``raw`` message has them."""

@@ -78,8 +78,12 @@ def _frame_struct(msg: Message) -> struct.Struct:
 _POSE_FRAME: Final = _frame_struct(POSE).pack
 _VELOCITY_FRAME: Final = _frame_struct(VELOCITY).pack
 _RAW_FRAME: Final = _frame_struct(RAW).pack
-_POSE_LEN, _VELOCITY_LEN, _RAW_LEN = POSE.struct.size, VELOCITY.struct.size, RAW.struct.size
-_POSE_TYPE, _VELOCITY_TYPE, _RAW_TYPE = POSE.type_id, VELOCITY.type_id, RAW.type_id
+_POSE_LEN: Final = POSE.struct.size
+_VELOCITY_LEN: Final = VELOCITY.struct.size
+_RAW_LEN: Final = RAW.struct.size
+_POSE_TYPE: Final = POSE.type_id
+_VELOCITY_TYPE: Final = VELOCITY.type_id
+_RAW_TYPE: Final = RAW.type_id
 
 
 def frame(type_id: int, payload: bytes, seq: int) -> bytes:
