@@ -470,14 +470,16 @@ def _evaluate(sc: Scenario, t: F64) -> tuple[F64, F64, F64]:
     h_0, h_1 = col("heading0_rad"), col("heading1_rad")
     heading = np.where(kind == 2, h_0 + col("sign") * s, h_0 + (h_1 - h_0) * frac)
     dirr = col("dir_rad")
+    cd, sd = np.cos(dirr), np.sin(dirr)
     # line
-    lx, ly = px + s * np.cos(dirr), py + s * np.sin(dirr)
+    lx, ly = px + s * cd, py + s * sd
     # arc: centre to the left (sign +) or right of the start tangent
     r, sign = col("radius_m"), col("sign")
-    cx, cy = px - sign * r * np.sin(dirr), py + sign * r * np.cos(dirr)
+    cx, cy = px - sign * r * sd, py + sign * r * cd
     phi = sign * np.where(r > 0, s / np.where(r > 0, r, 1.0), 0.0)
-    ax = cx + (px - cx) * np.cos(phi) - (py - cy) * np.sin(phi)
-    ay = cy + (px - cx) * np.sin(phi) + (py - cy) * np.cos(phi)
+    cp, sp, rx, ry = np.cos(phi), np.sin(phi), px - cx, py - cy
+    ax = cx + rx * cp - ry * sp
+    ay = cy + rx * sp + ry * cp
     x = np.where(kind == 0, lx, np.where(kind == 1, ax, px))
     y = np.where(kind == 0, ly, np.where(kind == 1, ay, py))
     heading = np.where(before, h0, heading)
