@@ -41,6 +41,7 @@ no other side effect (:class:`ExtiBatchHandler`).
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from typing import TYPE_CHECKING, Any, Final, Protocol
 
 import numpy as np
@@ -223,16 +224,16 @@ class ExtiBatchPath:
             limit = th if th < until else until
             if plan.cap < limit:
                 limit = plan.cap
-            pb = int(plan.pe.searchsorted(limit))  # periods that end before the limit
+            pb = bisect_left(plan.pe_v, limit)  # periods that end before the limit
             if frame is not None:
                 # ... and start before the body's checkpoint, pushed back by the periods.
-                pc = int(plan.f.searchsorted(core.body_checkpoint - plan.cur_cd))
+                pc = bisect_left(plan.f_v, core.body_checkpoint - plan.cur_cd)
                 if pc < pb:
                     pb = pc
             if pb > plan.limit_p:
                 pb = plan.limit_p
             if pb > p:
-                b = int(plan.ps[pb])
+                b = plan.ps_v[pb]
                 if b - k >= min_edges:
                     if not self._serve(plan, pb, b, obj, frame):
                         if self._fails > self.max_rounds:
@@ -272,7 +273,7 @@ class ExtiBatchPath:
         batch form disagreed with the plan's costs."""
         a = plan.cur_k
         ia = plan.cur_ia
-        ib = int(plan.inv_before[pb])
+        ib = plan.inv_before_v[pb]
         if plan.prefix:
             plan.served = ib  # applied to the batch object before other code runs (_sync)
         elif ib > ia:
@@ -308,14 +309,14 @@ class ExtiBatchPath:
         core.events += n
         self.edges += n
         self.windows += 1
-        cd = int(plan.cumdur[pb])
+        cd = plan.cumdur_v[pb]
         dur = cd - plan.cur_cd
         if core.trace is not None:
             self._trace(plan, p, pb, a, b, ia, ib, frame)
         if frame is None:
             core.served_asleep(dur)
         else:
-            core.served_in_body(int(plan.pe[pb - 1]), dur)
+            core.served_in_body(plan.pe_v[pb - 1], dur)
         plan.cur_p, plan.cur_k, plan.cur_ia, plan.cur_cd = pb, b, ib, cd
         exti.seek(plan.base + b)
         return True
@@ -345,8 +346,8 @@ class ExtiBatchPath:
         if plan is not None and plan.key == key and plan.obj is obj:
             k = ptr - plan.base
             if 0 <= k < plan.r.size:
-                p = int(plan.ps.searchsorted(k))
-                if int(plan.ps[p]) == k and p < plan.limit_p:
+                p = bisect_left(plan.ps_v, k)
+                if plan.ps_v[p] == k and p < plan.limit_p:
                     plan.seek(p)
                     if not plan.prefix:
                         return plan
@@ -624,14 +625,17 @@ class _Plan:
         "base",
         "cap",
         "cumdur",
+        "cumdur_v",
         "cur_cd",
         "cur_ia",
         "cur_k",
         "cur_p",
         "exc",
         "f",
+        "f_v",
         "guess",
         "inv_before",
+        "inv_before_v",
         "inv_cost",
         "inv_edge",
         "inv_idr",
@@ -642,8 +646,10 @@ class _Plan:
         "lines",
         "obj",
         "pe",
+        "pe_v",
         "prefix",
         "ps",
+        "ps_v",
         "r",
         "ranges",
         "sched",
@@ -703,6 +709,13 @@ class _Plan:
         else:
             self._invocations(sched.start, lost, ps, exc, guess)
         self.inv_idr: I64 = self.inv_start
+        # The per-period arrays a pass reads a value at a time, as Python ints without a copy
+        # (a numpy scalar look-up costs several times more).
+        self.ps_v = ps.data
+        self.pe_v = pe.data
+        self.f_v = self.f.data
+        self.cumdur_v = cumdur.data
+        self.inv_before_v = self.inv_before.data
         self.limit_p = pe.size  # periods from this index on are not served
         self.ranges: list[tuple[int, int]] = []  # served edges a .. b-1 (relative indices)
         self.spec_ok = False
@@ -743,6 +756,6 @@ class _Plan:
     def seek(self, p: int) -> None:
         """Make period ``p`` the next one to serve."""
         self.cur_p = p
-        self.cur_k = int(self.ps[p])
-        self.cur_ia = int(self.inv_before[p])
-        self.cur_cd = int(self.cumdur[p])
+        self.cur_k = self.ps_v[p]
+        self.cur_ia = self.inv_before_v[p]
+        self.cur_cd = self.cumdur_v[p]

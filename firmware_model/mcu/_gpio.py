@@ -256,6 +256,10 @@ class Exti:
         self._tcyc: NDArray[np.int64] = np.zeros(0, np.int64)
         self._tline: NDArray[np.int64] = np.zeros(0, np.int64)
         self._tpin: NDArray[np.int64] = np.zeros(0, np.int64)  # index of each in the GPIO edges
+        # The trigger cycles as Python ints without a copy, and their count: the run loop and
+        # the fast path read one at a time (a numpy scalar costs several times more).
+        self._tcyc_v = self._tcyc.data
+        self._tcount = 0
         self._tptr = 0
         self.next_cycle = NEVER
         self._lost_edges = [0] * N_PINS
@@ -356,15 +360,22 @@ class Exti:
     # ------------------------------------------------------------- event stream
     def rebuild(self, from_cycle: int) -> None:
         """Recompute the trigger stream for buffered edges at ``from_cycle`` or later."""
-        g = self._gpio
         self.rebuilds += 1
         if not self._imr:  # no line unmasked (e.g. encoders counted by timers): no events
             self._tcyc = np.zeros(0, np.int64)
             self._tline = np.zeros(0, np.int64)
             self._tpin = np.zeros(0, np.int64)
-            self._tptr = 0
-            self.next_cycle = NEVER
-            return
+        else:
+            self._rebuild(from_cycle)
+        self._tcyc_v = self._tcyc.data
+        self._tcount = len(self._tcyc_v)
+        self._tptr = 0
+        self.next_cycle = self._tcyc_v[0] if self._tcount else NEVER
+
+    def _rebuild(self, from_cycle: int) -> None:
+        """The trigger arrays of the buffered edges at ``from_cycle`` or later (some line is
+        unmasked)."""
+        g = self._gpio
         k0 = int(np.searchsorted(g._cyc, from_cycle, "left"))
         line = g._line[k0:]
         both = self._imr & self._rtsr & self._ftsr  # lines whose every edge triggers
@@ -379,8 +390,6 @@ class Exti:
             self._tcyc = g._cyc[trig]
             self._tline = g._line[trig].astype(np.int64)
             self._tpin = trig
-        self._tptr = 0
-        self.next_cycle = int(self._tcyc[0]) if self._tcyc.size else NEVER
 
     # ------------------------------------------------------- fast-path interface
     @property
@@ -407,8 +416,7 @@ class Exti:
     def seek(self, index: int) -> None:
         """The trigger edges before ``index`` were served (by a fast path)."""
         self._tptr = index
-        tc = self._tcyc
-        self.next_cycle = int(tc[index]) if index < tc.size else NEVER
+        self.next_cycle = self._tcyc_v[index] if index < self._tcount else NEVER
 
     def count_served(self, requests: list[int], lost: list[int]) -> None:
         """Add a fast path's per-line counts of requests and lost edges."""
@@ -419,8 +427,8 @@ class Exti:
     def fire(self, cycle: int) -> None:
         """Process the trigger edges at ``cycle`` (run loop)."""
         core = self._core
-        tcyc = self._tcyc
-        n = tcyc.size
+        tcyc = self._tcyc_v
+        n = self._tcount
         ptr = self._tptr
         while ptr < n and tcyc[ptr] == cycle:
             line = int(self._tline[ptr])
@@ -436,7 +444,7 @@ class Exti:
                 core.set_level(self._line_exc[line], True, cycle)
         core.events += ptr - self._tptr
         self._tptr = ptr
-        self.next_cycle = int(tcyc[ptr]) if ptr < n else NEVER
+        self.next_cycle = tcyc[ptr] if ptr < n else NEVER
 
     def batch(self, heap_next: int, until: int) -> bool:
         """Run the batched fast path from the next trigger edge (the next heap event is at
