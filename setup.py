@@ -80,8 +80,8 @@ def _extensions() -> list[Any]:
     except ImportError:
         print("opws: mypyc is not installed: building pure Python", file=sys.stderr)
         return []
-    # multi_file: a C file per module (compiled in parallel, and only the changed ones on a
-    # rebuild); opt_level 2: nearly the speed of 3 at a shorter compile.
+    # multi_file: a C file per module, compiled in parallel (BuildExt); opt_level 2: a
+    # shorter compile than 3 (a one-file build at 3 took about 8 minutes on one core).
     # group_name: the shared library of every compiled module goes into the protocol package
     # (protocol/_compiled__mypyc), not beside the packages as a top-level module of its own
     # (which an editable install cannot import). A compiled module's __file__ then names a

@@ -75,11 +75,9 @@ def build_name() -> str:
     mcu = Path(firmware_model.__file__).parent / "mcu"
     spec = importlib.machinery.PathFinder.find_spec("firmware_model.mcu._core", [str(mcu)])
     loader = spec.loader if spec is not None else None
-    return (
-        "compiled"
-        if isinstance(loader, importlib.machinery.ExtensionFileLoader)
-        else ("pure Python")
-    )
+    if isinstance(loader, importlib.machinery.ExtensionFileLoader):
+        return "compiled"
+    return "pure Python"
 
 
 install()
