@@ -22,11 +22,11 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any, Final, NamedTuple, cast
+from typing import Any, Final, NamedTuple
 
 from protocol.catalogue import PARAMS_BY_NAME
 from protocol.errors import FrameError
-from protocol.fields import BINARY_ANGLE_32_RAD, Field, Number
+from protocol.fields import BINARY_ANGLE_32_RAD, Field, Number, raw_values
 
 _BASE_PARAM: Final = PARAMS_BY_NAME["can_base_id"]
 #: The base identifier of a device left at its default configuration (``can_base_id``).
@@ -266,12 +266,7 @@ def encode_can(
     extra = [k for k in fields if k not in msg.field_names]
     if missing or extra:
         raise ValueError(f"{name}: fields {list(msg.field_names)} expected; got {sorted(fields)}")
-    values: Mapping[str, object] = fields  # to_raw checks each value's type (not a TypeError)
-    if scaled:
-        raw = [f.to_raw(values[f.name], name) for f in msg.fields]
-    else:
-        raw = [f.check_raw(int(cast(Number, values[f.name])), name) for f in msg.fields]
-    return msg.can_id(base), _pack(msg, raw)
+    return msg.can_id(base), _pack(msg, raw_values(msg.fields, fields, scaled, name))
 
 
 class CanFrameDecoded(NamedTuple):

@@ -12,8 +12,9 @@ status word).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 from protocol.errors import FieldRangeError
 
@@ -164,3 +165,18 @@ class Field:
     def from_raw(self, raw: int) -> Number:
         """The value of a raw integer: SI float when scaled, else the integer itself."""
         return raw if self.scale is None else raw * self.scale
+
+
+def raw_values(
+    fields: Sequence[Field], values: Mapping[str, Any], scaled: bool, where: str
+) -> list[int]:
+    """Each field's raw integer, in field order, from ``values`` (SI when ``scaled``, else raw
+    integers; every field's name must be there).
+
+    The values are taken as ``Any``: each field checks its value's type itself and refuses a
+    wrong one with :class:`FieldRangeError` (a narrower annotation would make the compiled
+    build raise its own TypeError at the call instead).
+    """
+    if scaled:
+        return [f.to_raw(values[f.name], where) for f in fields]
+    return [f.check_raw(int(values[f.name]), where) for f in fields]

@@ -25,7 +25,7 @@ from typing import Any, Final, NamedTuple
 
 from protocol.catalogue import BY_TYPE, MAX_PAYLOAD, PROTOCOL_MAJOR, Message, message
 from protocol.errors import CrcError, FrameError
-from protocol.fields import Number
+from protocol.fields import Number, raw_values
 
 SYNC: Final = b"\xa5\x5a"
 HEADER_SIZE: Final = 6
@@ -64,8 +64,6 @@ def crc32(data: bytes | bytearray | memoryview) -> int:
 
 
 def _values_to_raw(msg: Message, values: Mapping[str, Any], scaled: bool) -> list[int]:
-    # (Values as Any: a caller's wrong value must reach the field's check and its
-    # FieldRangeError, not a TypeError of the compiled build's own type check.)
     missing = [f.name for f in msg.fields if f.name not in values]
     extra = [k for k in values if k not in msg.field_names]
     if missing or extra:
@@ -74,9 +72,7 @@ def _values_to_raw(msg: Message, values: Mapping[str, Any], scaled: bool) -> lis
             + (f"; missing {missing}" if missing else "")
             + (f"; unknown {extra}" if extra else "")
         )
-    if scaled:
-        return [f.to_raw(values[f.name], msg.name) for f in msg.fields]
-    return [f.check_raw(int(values[f.name]), msg.name) for f in msg.fields]
+    return raw_values(msg.fields, values, scaled, msg.name)
 
 
 def encode(
